@@ -11,6 +11,7 @@ transform into it is inv(start_ref) * start_car, known only because the world is
 
 from __future__ import annotations
 
+import signal
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from multiprocessing.pool import AsyncResult, Pool
@@ -49,6 +50,13 @@ def true_transform(reference: RobotRun, robot: RobotRun) -> Similarity2D:
     return Similarity2D(float(x), float(y), float(theta), 1.0)
 
 
+def _ignore_interrupts() -> None:
+    """In the merger's process: Ctrl-C reaches the whole process group, but only the parent
+    acts on it (it terminates this process); SIGTERM keeps its default, a quiet exit."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def merge_job(grids: list[OccupancyMap], names: list[str], seed: list[int], options: dict):
     """One merge in the merger's process: a pure function of its inputs."""
     return merge_maps(grids, names, rng=np.random.default_rng(seed), **options)
@@ -77,7 +85,7 @@ class MergeStage:
         the progress bar start threads): the process is forked, which, unlike spawn and
         forkserver, does not re-import the user's main script."""
         if self.pool is None:
-            self.pool = get_context("fork").Pool(1)
+            self.pool = get_context("fork").Pool(1, initializer=_ignore_interrupts)
 
     def submit(self, maps: list[tuple[RobotRun, OccupancyMap]]) -> None:
         """Start merging the maps the cars have sent (each at its own resolution); nothing

@@ -8,10 +8,11 @@ happens midway (Ctrl-C, an exception), the folder is written with ``"interrupted
 
 from __future__ import annotations
 
-import json
+import signal
+import threading
 import time
 from collections.abc import Callable
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,9 +25,10 @@ from scenarios.merging import MergeStage, merge_options
 from scenarios.plan_stage import PlanStage
 from scenarios.recording import NullRecording, Recording
 from scenarios.robot import RobotRun, make_robot_slam
-from scenarios.schema import RobotSpec, Scenario
+from scenarios.schema import RobotSpec, Scenario, check_against_world
+from scenarios.signals import sigterm_as_interrupt
 from sim.drivers import PurePursuit, Teleop
-from sim.floorplans import floorplan_walls, rasterize, walls_from_occupancy
+from sim.floorplans import floorplan_walls, rasterize, walls_bounds, walls_from_occupancy
 from sim.lidar import LidarParams
 from sim.qcar import QCarParams
 from sim.world import SensorFrame, Simulation
@@ -34,12 +36,14 @@ from slam import se2
 from slam.errors import FleetslamError
 from slam.map_server import read_map, write_map
 from slam.occupancy_map import OccupancyMap
+from slam.output import OutputFolder, prepare_out_dir
 from slam.trajectory import write_tum
 
 PATH_LOG_PERIOD = 1.0  # simulated s between re-logging whole paths
 SERIES_PERIOD = 0.5  # simulated s between samples of odometry and speed in the recording
 MAP_LOG_PERIOD = 5.0  # simulated s between logging the maps
 PLAN_CHECK_PERIOD = 1.0  # simulated s between checks whether the plan can be made
+CHECKPOINT_PERIOD = 10.0  # simulated s between metrics.json checkpoints (for a SIGKILL)
 
 
 @dataclass
@@ -104,6 +108,8 @@ def build_simulation(scenario: Scenario, walls: np.ndarray) -> Simulation:
                 lidar_params(spec),
                 driver_for(spec, parked=spec.join_at > 0),
             )
+            if spec.faults.kidnap is not None:
+                sim.check_pose_free(spec.name, spec.faults.kidnap.to)
         except ValueError as e:
             raise FleetslamError(str(e)) from None
     return sim
@@ -145,6 +151,7 @@ class Runner:
         # build (and so validate) everything before the run folder is created
         self.scenario = scenario
         self.walls = world_walls(scenario, base_dir)
+        check_against_world(scenario, walls_bounds(self.walls))
         self.sim = build_simulation(scenario, self.walls)
         self.robots = {
             r.name: RobotRun(
@@ -161,14 +168,16 @@ class Runner:
         self.merge_clock = Every(spec.every, first=spec.every) if spec else None
         if self.merger is not None:
             self.merger.start()  # before the recording starts its threads
-        self.out_dir = Path(out_dir)
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.out_dir = prepare_out_dir(out_dir, "run folder")
+        self.out = OutputFolder(self.out_dir)
         names = list(self.robots)
-        self.rec = Recording(self.out_dir / "recording.rrd", names) if record else NullRecording()
+        rrd = self.out.path("recording.rrd")
+        self.rec = Recording(rrd, names) if record else NullRecording()
         self.path_clock = Every(PATH_LOG_PERIOD)
         self.series_clock = Every(SERIES_PERIOD)
         self.map_clock = Every(MAP_LOG_PERIOD, first=MAP_LOG_PERIOD)
         self.plan_clock = Every(PLAN_CHECK_PERIOD)
+        self.checkpoint_clock = Every(CHECKPOINT_PERIOD, first=CHECKPOINT_PERIOD)
         self.events: dict[tuple[str, str], float] = {}
         self.stopwatch = Stopwatch()
         self.planner = PlanStage(scenario.plan, scenario.seed) if scenario.plan else None
@@ -182,32 +191,41 @@ class Runner:
         interrupted = True
         start = time.perf_counter()
         try:
-            self.record_static()
-            timed = self.stopwatch
-            while self.sim.t < self.scenario.duration - 1e-9:
-                with timed("simulation"):
-                    frames = self.sim.step()
-                self.observe(frames)
-                with timed("recording"):
-                    self.record_paths_and_maps()
-                self.apply_events()
-                with timed("merging"):
-                    self.merge_if_due()
-                with timed("planning"):
-                    if self.plan_clock.due(self.sim.t):
-                        self.plan_if_ready()
-                self.wall_seconds = time.perf_counter() - start
-                progress(self.sim.t, self.scenario.duration, self.realtime_factor())
-            if self.merger is not None:
-                self.collect_merge()  # the merge started at the last tick
+            with sigterm_as_interrupt() if _main_thread() else nullcontext():
+                self.steps(progress, start)
             interrupted = False
         finally:
-            if self.merger is not None:
-                self.merger.close()
-            self.wall_seconds = time.perf_counter() - start
-            metrics = self.write_outputs(interrupted)
-            self.rec.close()
+            with _signals_held():  # a second Ctrl-C must not cut the run folder short
+                if self.merger is not None:
+                    self.merger.close()
+                self.wall_seconds = time.perf_counter() - start
+                metrics = self.write_outputs(interrupted)
+                self.rec.close()
         return RunResult(self.out_dir, metrics, interrupted)
+
+    def steps(self, progress: Callable[[float, float, float], None], start: float) -> None:
+        """The main loop: every physics step, the stages of the pipeline in data-flow order."""
+        self.record_static()
+        timed = self.stopwatch
+        while self.sim.t < self.scenario.duration - 1e-9:
+            with timed("simulation"):
+                frames = self.sim.step()
+            self.observe(frames)
+            with timed("recording"):
+                self.record_paths_and_maps()
+            self.apply_events()
+            with timed("merging"):
+                self.merge_if_due()
+            with timed("planning"):
+                if self.plan_clock.due(self.sim.t):
+                    self.plan_if_ready()
+            with timed("checkpoint"):
+                if self.checkpoint_clock.due(self.sim.t):
+                    self.write_metrics(self.metrics(interrupted=True))
+            self.wall_seconds = time.perf_counter() - start
+            progress(self.sim.t, self.scenario.duration, self.realtime_factor())
+        if self.merger is not None:
+            self.collect_merge()  # the merge started at the last tick
 
     # --- the steps ---------------------------------------------------------------------------
     def record_static(self) -> None:
@@ -279,8 +297,11 @@ class Runner:
                 self.sim.set_driver(name, driver_for(spec))
                 self.event("join", name, "joined the team")
             if kidnap is not None and ("kidnap", name) not in self.events and t >= kidnap.at:
-                self.sim.teleport(name, np.array(kidnap.to, float))
-                self.event("kidnap", name, f"carried to {list(kidnap.to)}")
+                try:  # the target was checked against the walls; another car may stand there
+                    self.sim.teleport(name, np.array(kidnap.to, float))
+                    self.event("kidnap", name, f"carried to {list(kidnap.to)}")
+                except ValueError as e:
+                    self.event("kidnap", name, f"not carried off: {e}")
             lost = spec.faults.link_lost_at
             if lost is not None and ("link_lost", name) not in self.events and t >= lost:
                 self.event("link_lost", name, "its map no longer reaches the merger")
@@ -431,18 +452,8 @@ class Runner:
             metrics.update(robot.slam_metrics(self.truth_raster))
         return metrics
 
-    def write_outputs(self, interrupted: bool) -> dict:
-        """scenario.yaml, metrics.json, TUM trajectories and SLAM maps; returns the metrics."""
-        resolved = self.scenario.model_dump(mode="json")
-        (self.out_dir / "scenario.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
-        traj_dir = self.out_dir / "trajectories"
-        for name, robot in self.robots.items():
-            write_tum(traj_dir / f"{name}.gt.tum", robot.stamps, np.array(robot.truth))
-            write_tum(traj_dir / f"{name}.odom.tum", robot.stamps, np.array(robot.odometry))
-            grid = robot.map()
-            if grid is not None:
-                write_tum(traj_dir / f"{name}.slam.tum", *robot.slam.trajectory())
-                write_map(grid, self.out_dir / "maps" / f"{name}.yaml")
+    def metrics(self, interrupted: bool) -> dict:
+        """Everything ``metrics.json`` holds about the run so far."""
         metrics = {
             "scenario": self.scenario.name,
             "seed": self.scenario.seed,
@@ -455,18 +466,57 @@ class Runner:
             "events": [{"kind": k, "robot": r, "at_s": t} for (k, r), t in self.events.items()],
         }
         if self.planner is not None:
-            name = self.planner.spec.robot
-            car = self.sim.cars[name]
+            car = self.sim.cars[self.planner.spec.robot]
             metrics["plan"] = self.planner.metrics(car.true_pose, car.collisions)
         if self.merger is not None:
             metrics["merge"] = self.merger.metrics(self.scenario.merge.method, self.truth_raster)
-            if self.merger.result is not None:
-                write_map(self.merger.result.global_map, self.out_dir / "merge" / "global.yaml")
-                (self.out_dir / "merge" / "merge.json").write_text(
-                    json.dumps(self.merger.result.to_json(), indent=2)
-                )
-        (self.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
         return metrics
+
+    def write_metrics(self, metrics: dict) -> None:
+        """metrics.json, strict JSON (a value that could not be computed is null), replaced
+        atomically: a run killed at any moment leaves the last complete one."""
+        self.out.write_json(metrics, "metrics.json")
+
+    def write_outputs(self, interrupted: bool) -> dict:
+        """scenario.yaml, TUM trajectories, SLAM maps, the merge and metrics.json (last, so a
+        complete metrics.json means a complete folder); returns the metrics."""
+        resolved = self.scenario.model_dump(mode="json")
+        self.out.write_text(yaml.safe_dump(resolved, sort_keys=False), "scenario.yaml")
+        for name, robot in self.robots.items():
+            write_tum(self.out.path("trajectories", f"{name}.gt.tum"), robot.stamps,
+                      np.array(robot.truth))  # fmt: skip
+            write_tum(self.out.path("trajectories", f"{name}.odom.tum"), robot.stamps,
+                      np.array(robot.odometry))  # fmt: skip
+            grid = robot.map()
+            if grid is not None:
+                write_tum(self.out.path("trajectories", f"{name}.slam.tum"),
+                          *robot.slam.trajectory())  # fmt: skip
+                write_map(grid, self.out.path("maps", f"{name}.yaml"))
+        if self.merger is not None and self.merger.result is not None:
+            write_map(self.merger.result.global_map, self.out.path("merge", "global.yaml"))
+            self.out.write_json(self.merger.result.to_json(), "merge", "merge.json")
+        metrics = self.metrics(interrupted)
+        self.write_metrics(metrics)
+        return metrics
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+@contextmanager
+def _signals_held():
+    """Ignore SIGINT and SIGTERM within the block (main thread only: elsewhere the handlers
+    cannot be changed, and signals are delivered to the main thread anyway)."""
+    if not _main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def run_scenario(

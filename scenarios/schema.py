@@ -7,25 +7,52 @@ one (ir-sim's habit). Units: metres, radians, seconds; r in cells/m and T in Hz 
 from __future__ import annotations
 
 import difflib
+import re
 from importlib import resources
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from merge.features import DESCRIPTORS, DETECTORS
+from sim.floorplans import FLOORPLANS
 from slam.errors import FleetslamError
+from slam.occupancy_map import check_grid_size
+
+# Upper bounds where an unbounded value means an endless or impossible run
+MAX_DURATION = 36_000.0  # simulated s (ten hours)
+MAX_SPEED = 10.0  # m/s: a 1/10-scale car
+MAX_RANGE = 100.0  # m
+MAX_BEAMS = 20_000  # per turn (an A2M12 gives 3,200 at 5 Hz)
+MAX_ROBOTS = 100
+MAX_POINTS = 100_000  # route points, teleop entries, wall segments
+NAME_PATTERN = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+Seconds = Annotated[float, Field(ge=0, le=MAX_DURATION)]
+Speed = Annotated[float, Field(gt=0, le=MAX_SPEED)]
+
+
+def file_name(value: str, what: str) -> str:
+    """A name that becomes part of file names: 1-64 letters, digits, '_' or '-'."""
+    if not NAME_PATTERN.fullmatch(value):
+        raise ValueError(
+            f"{what} {value!r} is not allowed: use 1-64 letters, digits, '_' or '-' "
+            "(it becomes a file name)"
+        )
+    return value
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # every float in a scenario is finite: NaN and infinity are refused with the field's name
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class WorldSpec(Strict):
     """Exactly one of: a built-in floor plan, wall segments, or a map_server map."""
 
     floorplan: str | None = None
-    walls: list[tuple[float, float, float, float]] | None = None
+    walls: list[tuple[float, float, float, float]] | None = Field(None, max_length=MAX_POINTS)
     map: str | None = None
 
     @model_validator(mode="after")
@@ -35,49 +62,67 @@ class WorldSpec(Strict):
             raise ValueError("world needs exactly one of floorplan, walls or map")
         return self
 
+    @field_validator("floorplan")
+    @classmethod
+    def known_floorplan(cls, v):
+        return None if v is None else known_name(v, FLOORPLANS, "floor plan")
+
 
 class LidarSpec(Strict):
     """The RPLIDAR-A2: rate Hz, beams per turn (default samples_per_second / rate)."""
 
     rate: float = Field(10.0, ge=5.0, le=15.0)
-    beams: int | None = Field(None, gt=0)
-    samples_per_second: float = Field(8000.0, gt=0)
-    min_range: float = Field(0.15, ge=0)
-    max_range: float = Field(12.0, gt=0)
-    range_noise: float = Field(0.01, ge=0)
+    beams: int | None = Field(None, gt=0, le=MAX_BEAMS)
+    samples_per_second: float = Field(8000.0, gt=0, le=MAX_BEAMS * 15.0)
+    min_range: float = Field(0.15, ge=0, le=MAX_RANGE)
+    max_range: float = Field(12.0, gt=0, le=MAX_RANGE)
+    range_noise: float = Field(0.01, ge=0, le=1.0)  # a fraction of the range
     dropout: float = Field(0.0, ge=0, le=1)
     mount: tuple[float, float, float] = (0.0, 0.0, 0.0)
     motion_distortion: bool = False
+
+    @model_validator(mode="after")
+    def ranges_ordered(self):
+        if not self.min_range < self.max_range:
+            raise ValueError(
+                f"lidar: min_range ({self.min_range} m) must be below max_range "
+                f"({self.max_range} m)"
+            )
+        if self.beams is None and self.samples_per_second / self.rate > MAX_BEAMS:
+            raise ValueError(f"lidar: samples_per_second / rate gives more than {MAX_BEAMS} beams")
+        if max(abs(self.mount[0]), abs(self.mount[1])) > 1.0:
+            raise ValueError("lidar.mount: x and y are offsets on the car, within 1 m")
+        return self
 
 
 class SlamSpec(Strict):
     """Per-robot SLAM: grid resolution r (cells/m) and scan rate T (Hz) fed to SLAM."""
 
-    r: float = Field(20.0, gt=0)
-    T: float = Field(2.5, gt=0)
+    r: float = Field(20.0, ge=1.0, le=100.0)
+    T: float = Field(2.5, ge=0.01, le=100.0)
 
 
 class CarSpec(Strict):
     """QCar limits and odometry noise overrides (defaults are the QCar's)."""
 
-    max_speed: float | None = Field(None, gt=0)
-    slip_noise: float | None = Field(None, ge=0)
-    gyro_noise: float | None = Field(None, ge=0)
-    gyro_bias: float | None = None
+    max_speed: Speed | None = None
+    slip_noise: float | None = Field(None, ge=0, le=1.0)  # fraction of wheel travel
+    gyro_noise: float | None = Field(None, ge=0, le=1.0)  # rad/s
+    gyro_bias: float | None = Field(None, ge=-1.0, le=1.0)  # rad/s
 
 
 class BurstSpec(Strict):
     """Lidar dropout bursts: the scanner returns nothing for ``duration`` s every ``every`` s."""
 
-    every: float = Field(gt=0)
-    duration: float = Field(gt=0)
-    first: float = Field(0.0, ge=0)
+    every: float = Field(gt=0, le=MAX_DURATION)
+    duration: float = Field(gt=0, le=MAX_DURATION)
+    first: Seconds = 0.0
 
 
 class KidnapSpec(Strict):
     """At ``at`` s the car is carried to ``to`` (x, y, yaw, world); its odometry does not know."""
 
-    at: float = Field(ge=0)
+    at: Seconds
     to: tuple[float, float, float]
 
 
@@ -85,39 +130,62 @@ class FaultSpec(Strict):
     """Faults and bad conditions of one car (all off by default)."""
 
     dropout_bursts: BurstSpec | None = None
-    link_lost_at: float | None = Field(None, ge=0)  # s: its map stops reaching the merger
-    map_delay: float = Field(0.0, ge=0)  # s: its map updates reach the merger this late
+    link_lost_at: Seconds | None = None  # s: its map stops reaching the merger
+    map_delay: Seconds = 0.0  # s: its map updates reach the merger this late
     kidnap: KidnapSpec | None = None
 
 
 class RobotSpec(Strict):
     name: str
     start: tuple[float, float, float]
-    route: list[tuple[float, float]] | None = None
+    route: list[tuple[float, float]] | None = Field(None, min_length=1, max_length=MAX_POINTS)
     loop_route: bool = False
-    teleop: list[tuple[float, float, float]] | None = None
-    speed: float = Field(0.8, gt=0)
+    teleop: list[tuple[float, float, float]] | None = Field(
+        None, min_length=1, max_length=MAX_POINTS
+    )
+    speed: Speed = 0.8
     lidar: LidarSpec = LidarSpec()
     slam: SlamSpec | None = SlamSpec()
     car: CarSpec = CarSpec()
-    join_at: float = Field(0.0, ge=0)  # s: parked and silent until then (a late joiner)
+    join_at: Seconds = 0.0  # s: parked and silent until then (a late joiner)
     faults: FaultSpec = FaultSpec()
+
+    @field_validator("name")
+    @classmethod
+    def plain_name(cls, v):
+        return file_name(v, "robot name")
 
     @model_validator(mode="after")
     def one_driver(self):
         if self.route is not None and self.teleop is not None:
             raise ValueError(f"robot {self.name}: give a route or a teleop timeline, not both")
+        for t, speed, steering in self.teleop or ():
+            if not (0 <= t <= MAX_DURATION and abs(speed) <= MAX_SPEED and abs(steering) <= 3.2):
+                raise ValueError(
+                    f"robot {self.name}: teleop entries are [t (0..{MAX_DURATION:.0f} s), "
+                    f"speed (|v| <= {MAX_SPEED} m/s), steering (rad)], got {[t, speed, steering]}"
+                )
         return self
 
 
 class MergeSpec(Strict):
     method: Literal["feature", "histogram", "graph"] = "feature"
-    every: float = Field(10.0, gt=0)
+    every: float = Field(10.0, ge=0.5, le=MAX_DURATION)
     detector: str = "kaze"
     descriptor: str = "sift"
     estimator: Literal["msac", "ransac"] = "msac"
     model: Literal["rigid", "similarity"] = "rigid"
-    resolution: float | None = Field(None, gt=0)
+    resolution: float | None = Field(None, ge=0.005, le=5.0)  # m/cell of the global map
+
+    @field_validator("detector")
+    @classmethod
+    def known_detector(cls, v):
+        return known_name(v, DETECTORS, "detector")
+
+    @field_validator("descriptor")
+    @classmethod
+    def known_descriptor(cls, v):
+        return known_name(v, DESCRIPTORS, "descriptor")
 
 
 class PlanSpec(Strict):
@@ -126,28 +194,26 @@ class PlanSpec(Strict):
     start: tuple[float, float] | tuple[float, float, float] | None = None
     planner: Literal["rrt", "rrtconnect", "rrtstar"] = "rrt"
     space: Literal["r2", "se2", "reeds-shepp", "dubins"] = "r2"
-    radius: float = Field(0.3, gt=0)
-    time: float = Field(1.0, gt=0)
-    speed: float = Field(0.6, gt=0)
-    after: float | None = Field(None, ge=0)  # s; default: once the car's own route is done
+    radius: float = Field(0.3, gt=0, le=5.0)
+    time: float = Field(1.0, gt=0, le=600.0)
+    speed: Speed = 0.6
+    after: Seconds | None = None  # s; default: once the car's own route is done
 
 
 class Scenario(Strict):
     name: str
-    seed: int = 0
-    duration: float
-    dt: float = Field(0.01, gt=0, le=0.05)
+    seed: int = Field(0, ge=0, le=2**32 - 1)
+    duration: float = Field(gt=0, le=MAX_DURATION)
+    dt: float = Field(0.01, ge=0.001, le=0.05)
     world: WorldSpec
-    robots: list[RobotSpec] = Field(min_length=1)
+    robots: list[RobotSpec] = Field(min_length=1, max_length=MAX_ROBOTS)
     merge: MergeSpec | None = None
     plan: PlanSpec | None = None
 
-    @field_validator("duration")
+    @field_validator("name")
     @classmethod
-    def positive_duration(cls, v):
-        if not v > 0:
-            raise ValueError("duration must be > 0 simulated seconds")
-        return v
+    def plain_name(cls, v):
+        return file_name(v, "scenario name")
 
     @model_validator(mode="after")
     def names_consistent(self):
@@ -158,6 +224,49 @@ class Scenario(Strict):
         if self.plan is not None and self.plan.robot not in names:
             raise ValueError(f"plan.robot '{self.plan.robot}' is not one of the robots {names}")
         return self
+
+
+def known_name(value: str, table, what: str) -> str:
+    """``value`` if it names an entry of ``table``, else a ValueError with "did you mean"."""
+    if value in table:
+        return value
+    close = difflib.get_close_matches(value, list(table), n=1)
+    hint = f"did you mean '{close[0]}'?" if close else f"known: {', '.join(sorted(table))}"
+    raise ValueError(f"unknown {what} '{value}'; {hint}")
+
+
+def check_against_world(scenario: Scenario, bounds: tuple[float, float, float, float]) -> None:
+    """Cross-field checks that need the world's extent (xmin, xmax, ymin, ymax), metres: route
+    points, plan goals and kidnap targets lie inside it, and no grid (a car's map at its r, the
+    global map, the ground-truth raster) would exceed the size limit. Raises FleetslamError."""
+    xmin, xmax, ymin, ymax = bounds
+
+    def inside(point, what: str) -> None:
+        x, y = point[0], point[1]
+        if not (xmin <= x <= xmax and ymin <= y <= ymax):
+            raise FleetslamError(
+                f"{what} ({x:g}, {y:g}) is outside the world "
+                f"(x {xmin:g}..{xmax:g}, y {ymin:g}..{ymax:g} m)"
+            )
+
+    width, height = xmax - xmin, ymax - ymin
+    reach = max((r.lidar.max_range for r in scenario.robots), default=0.0)
+    for i, robot in enumerate(scenario.robots):
+        for j, point in enumerate(robot.route or ()):
+            inside(point, f"robots.{i}.route.{j}")
+        if robot.faults.kidnap is not None:
+            inside(robot.faults.kidnap.to, f"robots.{i}.faults.kidnap.to")
+        if robot.slam is not None:
+            # a car's map grows over what it sees: the world plus a lidar range around it
+            side = (max(width, height) + 2 * reach) * robot.slam.r
+            check_grid_size(side, side, f"robots.{i}.slam.r = {robot.slam.r:g}")
+    if scenario.plan is not None:
+        inside(scenario.plan.goal, "plan.goal")
+        if scenario.plan.start is not None:
+            inside(scenario.plan.start, "plan.start")
+    if scenario.merge is not None and scenario.merge.resolution is not None:
+        cells = (max(width, height) + 2 * reach) / scenario.merge.resolution
+        check_grid_size(cells, cells, f"merge.resolution = {scenario.merge.resolution:g}")
 
 
 DEFAULT_SCENARIO = "office_3qcars"
@@ -191,15 +300,10 @@ def resolve_scenario_path(name_or_path: str | None) -> Path:
 def load_scenario(name_or_path: str | None = None, **overrides) -> tuple[Scenario, Path]:
     """Read and validate a scenario (file path or built-in name); ``overrides`` replace top-level
     keys (seed, duration). Returns the scenario and its file. Raises FleetslamError."""
+    from slam.inputs import read_yaml_mapping
+
     path = resolve_scenario_path(name_or_path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        where = getattr(e, "problem_mark", None)
-        at = f" at line {where.line + 1}" if where is not None else ""
-        raise FleetslamError(f"{path}: malformed YAML{at}: {getattr(e, 'problem', e)}") from None
-    if not isinstance(raw, dict):
-        raise FleetslamError(f"{path}: a scenario is a YAML mapping of keys (name, duration, ...)")
+    raw = read_yaml_mapping(path, "scenario", "name, duration, world, robots, ...")
     raw.update({k: v for k, v in overrides.items() if v is not None})
     return parse_scenario(raw, source=str(path)), path
 
@@ -229,6 +333,9 @@ def describe_error(err: dict, raw: dict) -> str:
     if err["type"] == "missing":
         return f"missing key '{where}'"
     msg = err["msg"].removeprefix("Value error, ")
+    given = err.get("input")
+    if err["type"] != "value_error" and isinstance(given, (int, float, str)):
+        msg += f" (got {repr(given)[:60]})"
     return f"{where}: {msg}" if loc else msg
 
 

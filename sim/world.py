@@ -195,6 +195,14 @@ class Car:
         return np.array([(*fp[i], *fp[(i + 1) % 4]) for i in range(4)])
 
 
+def _placement_error(name: str, pose, problem: str) -> ValueError:
+    x, y, yaw = (float(v) for v in pose)
+    return ValueError(
+        f"car {name!r}: its footprint at ({x:.2f}, {y:.2f}, {yaw:.2f}) {problem}; "
+        "choose a pose in free space"
+    )
+
+
 class Simulation:
     """Walls, cars and a fixed physics step ``dt`` (s); ``rng`` seeds every car's noise."""
 
@@ -289,6 +297,15 @@ class Simulation:
         return entry
 
     def _check_placement(self, name: str, qcar: QCar, ignore: Car | None = None) -> None:
+        problem = self._placement_problem(qcar, ignore)
+        if problem:
+            if ignore is None:
+                self.space.remove(qcar.body, qcar.shape)
+            raise _placement_error(name, qcar.pose, problem)
+
+    def _placement_problem(self, qcar: QCar, ignore: Car | None, cars: bool = True) -> str | None:
+        """Why ``qcar`` cannot stand where it is (outside the walls' box, on a wall, on another
+        car unless ``cars`` is False), or None."""
         xmin, xmax, ymin, ymax = self.bounds
         x, y, yaw = qcar.pose
         c, s = math.cos(yaw), math.sin(yaw)
@@ -297,25 +314,29 @@ class Simulation:
             (corners[:, 0] >= xmin) & (corners[:, 0] <= xmax)
             & (corners[:, 1] >= ymin) & (corners[:, 1] <= ymax)
         )  # fmt: skip
-        problem = None
         if not inside.all():
-            problem = "lies outside the walls' bounding box"
-        else:
-            for hit in self.space.shape_query(qcar.shape):
-                if hit.shape.collision_type == WALL_TYPE:
-                    problem = "overlaps a wall"
-                    break
-                other = self._by_shape.get(hit.shape)
-                if other is not None and other is not ignore:
-                    problem = f"overlaps car {other.name!r}"
-                    break
+            return "lies outside the walls' bounding box"
+        for hit in self.space.shape_query(qcar.shape):
+            if hit.shape.collision_type == WALL_TYPE:
+                return "overlaps a wall"
+            other = self._by_shape.get(hit.shape)
+            if cars and other is not None and other is not ignore:
+                return f"overlaps car {other.name!r}"
+        return None
+
+    def check_pose_free(self, name: str, pose) -> None:
+        """Raise ValueError if car ``name`` could not stand at world ``pose`` (x, y, yaw) for
+        the walls alone (other cars move, so they are not checked): a kidnap target is
+        checked before the run starts. The car stays where it is."""
+        car = self._car(name)
+        old = car.qcar.pose
+        car.qcar.place(pose)
+        try:
+            problem = self._placement_problem(car.qcar, car, cars=False)
+        finally:
+            car.qcar.place(old)
         if problem:
-            if ignore is None:
-                self.space.remove(qcar.body, qcar.shape)
-            raise ValueError(
-                f"car {name!r}: its footprint at ({x:.2f}, {y:.2f}, {yaw:.2f}) {problem}; "
-                "choose a pose in free space"
-            )
+            raise _placement_error(name, pose, problem)
 
     def set_driver(self, name: str, driver) -> None:
         """Replace car ``name``'s driver (anything with ``command(t, pose)`` and ``finished``)."""

@@ -12,10 +12,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from slam import se2
+from slam.errors import FleetslamError
 
 OCCUPIED_THRESH = 0.65
 FREE_THRESH = 0.196
 LOG_ODDS_CLAMP = 10.0
+MAX_CELLS_PER_SIDE = 20_000  # larger grids are refused before anything is allocated
+
+
+def check_grid_size(rows: float, cols: float, what: str) -> None:
+    """Raise a FleetslamError if a grid of ``rows`` x ``cols`` cells would exceed the size limit
+    (MAX_CELLS_PER_SIDE a side); ``what`` names the input that asked for it."""
+    if not (rows <= MAX_CELLS_PER_SIDE and cols <= MAX_CELLS_PER_SIDE):
+        raise FleetslamError(
+            f"{what}: a grid of {rows:.0f} x {cols:.0f} cells exceeds the limit of "
+            f"{MAX_CELLS_PER_SIDE} x {MAX_CELLS_PER_SIDE}; use a coarser resolution or a smaller map"
+        )
 
 
 @dataclass

@@ -31,7 +31,7 @@ def test_minimal_scenario_gets_defaults():
         (with_(robots=[{"name": "q", "start": [0, 0, 0], "lidr": {}}]), "did you mean 'lidar'?"),
         (with_(robots=[{"name": "q", "start": [0, 0, 0], "slam": {"R": 1}}]), "did you mean 'r'?"),
         (with_(merge={"methd": "feature"}), "did you mean 'method'?"),
-        (with_(duration=0), "duration must be > 0"),
+        (with_(duration=0), "duration: Input should be greater than 0"),
         (with_(world={"floorplan": "office", "map": "m.yaml"}), "exactly one of"),
         (with_(robots=[]), "robots"),
         (with_(plan={"robot": "nobody", "goal": [1, 1]}), "plan.robot 'nobody'"),

@@ -101,7 +101,7 @@ def test_seed_option_changes_the_noise(tmp_path):
 @pytest.mark.parametrize(
     "changes, message",
     [
-        ({"duration": 0}, "duration must be > 0"),
+        ({"duration": 0}, "duration: Input should be greater than 0"),
         ({"robots": [{"name": "a", "start": [0.0, 0.0, 0.0]}]}, "car 'a'"),
         ({"robots": [{"name": "a", "start": [2.0, 5.0, 0.0]}]}, "car 'a'"),
         ({"world": {"map": "missing.yaml"}}, "map file not found"),

@@ -25,7 +25,7 @@ robots:
     faults: {map_delay: 15}
   - name: qcar4                      # drives into the S4 wall, then is kidnapped to N1 at 40 s
     start: [25.0, 4.0, 1.5708]
-    route: [[25, 6.0], [27.5, 6.0], [31.0, 6.0]]
+    route: [[25, 6.0], [27.5, 6.0], [30.0, 6.0]]    # the last point is on the wall
     slam: {r: 20, T: 2.5}
     faults: {kidnap: {at: 40, to: [3.0, 16.0, 0.0]}}
 merge: {method: feature, every: 10}
