@@ -174,24 +174,25 @@ class MergeStage:
             score.update(rotation_error_deg=err.rotation_deg, translation_error_m=err.translation_m)
         return score
 
-    def metrics(self, method: str, truth_raster) -> dict:
-        """The ``merge`` entry of metrics.json."""
+    def metrics(self, method: str, truth_raster=None) -> dict:
+        """The ``merge`` entry of metrics.json; ``global_map_iou`` only with ``truth_raster``
+        (as in RobotRun.slam_metrics)."""
         if self.result is None:
             return {"method": method, "merges": 0, "merged": [], "unmerged": [], "robots": {}}
         g = self.result.global_map
-        occupied, origin = truth_raster(g.resolution)
-        iou = map_iou(
-            g, occupied, g.resolution, (*origin, 0.0), self.reference.start_pose, tolerance_cells=1
-        )
-        return {
+        metrics = {
             "method": method,
             "merges": self.merges,
             "reference": self.result.reference,
             "merged": [m.name for m in self.result.maps if m.merged],
             "unmerged": [m.name for m in self.result.maps if not m.merged],
             "robots": self.scores,
-            "global_map_iou": iou,
             "global_map_shape": list(g.shape),
             "merge_seconds": self.seconds,
             "relocalization": self.relocalizations,
         }
+        if truth_raster is not None:
+            occupied, origin = truth_raster(g.resolution)
+            metrics["global_map_iou"] = map_iou(g, occupied, g.resolution, (*origin, 0.0),
+                                                self.reference.start_pose, tolerance_cells=1)  # fmt: skip
+        return metrics

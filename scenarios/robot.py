@@ -137,14 +137,14 @@ class RobotRun:
             out["map_delay_s"] = self.faults.map_delay
         return out
 
-    def slam_metrics(self, truth_raster) -> dict:
+    def slam_metrics(self, truth_raster=None) -> dict:
         """The issue's per-robot SLAM metrics; ``truth_raster(resolution)`` gives the ground-
-        truth occupancy (bool raster, origin) of the world at a resolution (m/cell)."""
+        truth occupancy (bool raster, origin) of the world at a resolution (m/cell). Without
+        it the map is not scored (``map_iou`` absent: a checkpoint skips the costly part)."""
         slam = self.slam
         _, est, truth = self.slam_trajectory()
         grid = slam.map()
-        occupied, origin = truth_raster(grid.resolution)
-        return {
+        metrics = {
             "r": slam.r,
             "T": slam.T,
             "scans_used": slam.scans_used,
@@ -153,11 +153,14 @@ class RobotRun:
             "ate_rmse_m": ate_rmse(est, truth),
             "rpe_m": rpe(est, truth)[0],
             "loop_closures": len(slam.loop_closures),
-            # one cell of tolerance: a wall on a cell border may land in either neighbour
-            "map_iou": map_iou(
-                grid, occupied, grid.resolution, (*origin, 0.0), self.start_pose, tolerance_cells=1
-            ),
         }
+        if truth_raster is not None:
+            occupied, origin = truth_raster(grid.resolution)
+            # one cell of tolerance: a wall on a cell border may land in either neighbour
+            metrics["map_iou"] = map_iou(
+                grid, occupied, grid.resolution, (*origin, 0.0), self.start_pose, tolerance_cells=1
+            )
+        return metrics
 
     def map(self) -> OccupancyMap | None:
         """The car's current SLAM map (its own frame and resolution), or None."""

@@ -221,7 +221,7 @@ class Runner:
                     self.plan_if_ready()
             with timed("checkpoint"):
                 if self.checkpoint_clock.due(self.sim.t):
-                    self.write_metrics(self.metrics(interrupted=True))
+                    self.write_metrics(self.metrics(interrupted=True, score_maps=False))
             self.wall_seconds = time.perf_counter() - start
             progress(self.sim.t, self.scenario.duration, self.realtime_factor())
         if self.merger is not None:
@@ -438,7 +438,7 @@ class Runner:
         return self._raster_cache[resolution]
 
     # --- outputs -----------------------------------------------------------------------------
-    def robot_metrics(self, robot: RobotRun) -> dict:
+    def robot_metrics(self, robot: RobotRun, score_maps: bool = True) -> dict:
         car = self.sim.cars[robot.name]
         metrics = {
             "collisions": int(car.collisions),
@@ -449,11 +449,13 @@ class Runner:
             **robot.fault_metrics(),
         }
         if robot.slam is not None and robot.slam.scans_used:
-            metrics.update(robot.slam_metrics(self.truth_raster))
+            metrics.update(robot.slam_metrics(self.truth_raster if score_maps else None))
         return metrics
 
-    def metrics(self, interrupted: bool) -> dict:
-        """Everything ``metrics.json`` holds about the run so far."""
+    def metrics(self, interrupted: bool, score_maps: bool = True) -> dict:
+        """Everything ``metrics.json`` holds about the run so far; a checkpoint leaves out the
+        map scores (``score_maps``: IoU against the truth costs about a second a car)."""
+        raster = self.truth_raster if score_maps else None
         metrics = {
             "scenario": self.scenario.name,
             "seed": self.scenario.seed,
@@ -462,14 +464,14 @@ class Runner:
             "realtime_factor": float(self.realtime_factor()),
             "interrupted": bool(interrupted),
             "stage_seconds": dict(self.stopwatch.seconds),
-            "robots": {name: self.robot_metrics(robot) for name, robot in self.robots.items()},
+            "robots": {n: self.robot_metrics(r, score_maps) for n, r in self.robots.items()},
             "events": [{"kind": k, "robot": r, "at_s": t} for (k, r), t in self.events.items()],
         }
         if self.planner is not None:
             car = self.sim.cars[self.planner.spec.robot]
             metrics["plan"] = self.planner.metrics(car.true_pose, car.collisions)
         if self.merger is not None:
-            metrics["merge"] = self.merger.metrics(self.scenario.merge.method, self.truth_raster)
+            metrics["merge"] = self.merger.metrics(self.scenario.merge.method, raster)
         return metrics
 
     def write_metrics(self, metrics: dict) -> None:

@@ -13,41 +13,19 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
-import os
-import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from scenarios.experiments import Experiment, experiment_named
 from slam.errors import FleetslamError
+from slam.output import strict_json, write_atomic
 
 
 def case_key(params: dict) -> str:
     """sha1 hex digest of the parameters as sorted, compact JSON."""
     text = json.dumps(params, sort_keys=True, separators=(",", ":"))
     return hashlib.sha1(text.encode()).hexdigest()
-
-
-def plain(value):
-    """``value`` with numpy scalars/arrays and tuples turned into JSON types; non-finite floats
-    become None (JSON has no NaN)."""
-    if isinstance(value, dict):
-        return {str(k): plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return plain(value.tolist())
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer, int)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        return float(value) if math.isfinite(value) else None
-    return value
 
 
 class CaseStore:
@@ -68,17 +46,9 @@ class CaseStore:
         return stored["result"] if stored.get("params") == params else None
 
     def save(self, params: dict, result: dict) -> None:
-        """Write atomically: a temporary file in the same folder, then a rename."""
-        self.dir.mkdir(parents=True, exist_ok=True)
+        """Write atomically: a killed sweep leaves only whole files."""
         text = json.dumps({"params": params, "result": result}, sort_keys=True)
-        fd, tmp = tempfile.mkstemp(dir=self.dir, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as f:
-                f.write(text)
-            os.replace(tmp, self.path(params))
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        write_atomic(self.path(params), text)
 
 
 def run_case(exp_name: str, params: dict) -> dict:
@@ -87,7 +57,7 @@ def run_case(exp_name: str, params: dict) -> dict:
     under test becomes ``{"error": "Type: message"}``: one bad case must not end a sweep of
     thousands, and the report lists it; a FleetslamError (a user mistake) still propagates."""
     try:
-        return plain(experiment_named(exp_name).run(dict(params)))
+        return strict_json(experiment_named(exp_name).run(dict(params)))
     except FleetslamError:
         raise
     except Exception as e:  # noqa: BLE001 - reported per case, never stored
@@ -130,7 +100,7 @@ def run_sweep(
     if workers < 1:
         raise FleetslamError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir)
-    cases = [plain(c) for c in exp.cases(runs or exp.default_runs, quick)]
+    cases = [strict_json(c) for c in exp.cases(runs or exp.default_runs, quick)]
     store = CaseStore(out, exp.name)
     results: list[dict | None] = [store.load(c) for c in cases]
     pending = [i for i, r in enumerate(results) if r is None]

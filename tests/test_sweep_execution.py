@@ -7,7 +7,8 @@ import pytest
 from typer.testing import CliRunner
 
 from scenarios.cli import app
-from scenarios.sweep import CaseStore, case_key, plain, run_sweep
+from scenarios.sweep import CaseStore, case_key, run_sweep
+from slam.output import strict_json
 
 EXP = "histogram-coverage"  # reduced form: one 15 s drive, one SLAM map, a histogram merge
 
@@ -24,7 +25,7 @@ def test_case_key_is_order_independent_and_plain_is_json():
     import numpy as np
 
     assert json.dumps(
-        plain(
+        strict_json(
             {
                 "x": np.float32(1.5),
                 "n": np.int64(2),
