@@ -48,8 +48,18 @@ def extract(oi: OccupancyImage, extractor: FeatureExtractor, margin: int) -> Fea
 
 
 def _distinct(t: Similarity2D, u: Similarity2D, at: np.ndarray, distance: float) -> bool:
-    """Whether two transforms place the points ``at`` (N, 2) more than ``distance`` apart."""
+    """Whether two transforms place the points ``at`` (N >= 1, 2) more than ``distance`` apart."""
     return bool(np.max(np.linalg.norm(t.apply(at) - u.apply(at), axis=1)) > distance)
+
+
+def probe_points(b: OccupancyMap, matched: np.ndarray) -> np.ndarray:
+    """Points (N >= 1, 2) of map b's frame (metres) at which two transforms are compared: the
+    matched keypoints, or, when there are none (a map too small or too plain for features, whose
+    hypotheses all come from the dense fallback), the corners of b's extent."""
+    if len(matched):
+        return matched
+    xmin, xmax, ymin, ymax = b.extent()
+    return np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax]], float)
 
 
 @dataclass
@@ -258,7 +268,7 @@ def _feature_pair_at(
         return finish(False, f"too few keypoints ({len(fa)} in {name_a}, {len(fb)} in {name_b})")
     if not hypotheses:
         return finish(False, f"no consistent transform among {len(pairs)} matches")
-    best, rival = choose(hypotheses, ambiguity_ratio, pb, 4 * pixel_size)
+    best, rival = choose(hypotheses, ambiguity_ratio, probe_points(b, pb), 4 * pixel_size)
     verdict = best.verdict
     if verdict.accepted:  # the costly self-similarity check, for the winner only
         verdict = verifier.verify(best.transform, None if best.dense else len(best.inliers))

@@ -5,18 +5,39 @@ map_server files and ``merge.json`` for ``fleetslam merge``."""
 
 from __future__ import annotations
 
-import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from merge.fusion import fuse_maps
+from merge.estimation import ESTIMATORS, MODELS
+from merge.features import DESCRIPTORS, DETECTORS, FeatureExtractor
+from merge.fusion import fuse_maps, global_frame
+from merge.graph import matching_options
 from merge.methods import pair_method
 from merge.result import MapPlacement, MergeResult, PairResult, Similarity2D
 from slam.errors import FleetslamError
+from slam.inputs import number
 from slam.map_server import read_map, write_map
-from slam.occupancy_map import OccupancyMap
+from slam.occupancy_map import OccupancyMap, check_grid_size
+from slam.output import OutputFolder, prepare_out_dir
+
+TOPOLOGIES = ("auto", "star", "graph")
+FUSIONS = ("bayes", "max")
+# Maps narrower than this (cells) give no features to match, and OpenCV's detectors can fail
+# on them (AKAZE on a one-row image corrupts memory): such a pair is rejected with a reason.
+MIN_MATCH_CELLS = 4
+# the merge_maps arguments check_merge_options checks
+MERGE_CHOICES = (
+    "method",
+    "detector",
+    "descriptor",
+    "estimator",
+    "model",
+    "topology",
+    "fusion",
+    "resolution",
+)
 
 
 def place_maps(
@@ -55,6 +76,76 @@ def place_maps(
     return placed, pairs, reasons
 
 
+def choice(value, known, what: str) -> str:
+    """``value`` if it is one of ``known`` (names), else FleetslamError listing them."""
+    if not isinstance(value, str) or value not in known:
+        raise FleetslamError(f"unknown {what} {value!r}; choose one of: {', '.join(sorted(known))}")
+    return value
+
+
+def check_merge_options(
+    method: str = "feature",
+    detector: str = "kaze",
+    descriptor: str = "sift",
+    estimator: str = "msac",
+    model: str = "rigid",
+    topology: str = "auto",
+    fusion: str = "bayes",
+    resolution: float | None = None,
+) -> float | None:
+    """Check every name and number of a merge before any work (FleetslamError listing the known
+    names, or naming the bad number); returns ``resolution`` (metres per cell) as a float."""
+    pair_method(method)
+    choice(detector, DETECTORS, "detector")
+    choice(descriptor, DESCRIPTORS, "descriptor")
+    choice(estimator, ESTIMATORS, "estimator")
+    choice(model, MODELS, "model")
+    choice(topology, TOPOLOGIES, "topology")
+    choice(fusion, FUSIONS, "fusion")
+    if method == "feature":
+        FeatureExtractor(detector, descriptor)  # refuses combinations that cannot work
+    if resolution is None:
+        return None
+    return number(resolution, "--resolution", 0, low_open=True, unit=" metres per cell")
+
+
+def check_global_size(grid: OccupancyMap, resolution: float, what: str = "--resolution") -> None:
+    """Refuse a global map resolution at which ``grid`` (the reference map: the global map
+    holds it) alone would exceed the grid size limit."""
+    xmin, xmax, ymin, ymax = grid.extent()
+    check_grid_size(
+        (ymax - ymin) / resolution, (xmax - xmin) / resolution, f"{what} {resolution:g}"
+    )
+
+
+def checked_fuse(maps, transforms, resolution: float | None, mode: str = "bayes") -> OccupancyMap:
+    """``fuse_maps`` after checking that the global grid (default resolution: the finest merged
+    map's) is within the grid size limit, so a far-off transform cannot allocate a huge grid."""
+    if resolution is None:
+        resolution = min(m.resolution * t.scale for m, t in zip(maps, transforms, strict=True))
+    _, shape = global_frame(maps, transforms, resolution)
+    check_grid_size(*shape, f"the global map at {resolution:g} metres per cell")
+    return fuse_maps(maps, transforms, resolution, mode)
+
+
+def refuse_small_maps(fn: Callable, method: str) -> Callable:
+    """The pair method ``fn``, returning a rejected PairResult with a reason (not calling ``fn``)
+    when either map is narrower than MIN_MATCH_CELLS cells: too small for any feature."""
+
+    def match(a: OccupancyMap, b: OccupancyMap, name_a="a", name_b="b", **options) -> PairResult:
+        for name, grid in ((name_a, a), (name_b, b)):
+            if min(grid.shape) < MIN_MATCH_CELLS:
+                h, w = grid.shape
+                reason = (
+                    f"{name} is too small to match ({h} x {w} cells; "
+                    f"at least {MIN_MATCH_CELLS} a side)"
+                )
+                return PairResult(name_a, name_b, None, reason=reason, method=method)
+        return fn(a, b, name_a=name_a, name_b=name_b, **options)
+
+    return match
+
+
 def merge_maps(
     maps: Sequence[OccupancyMap],
     names: Sequence[str],
@@ -83,11 +174,14 @@ def merge_maps(
         raise FleetslamError("give at least one map to merge")
     if len(names) != len(maps) or len(set(names)) != len(names):
         raise FleetslamError("give every map one distinct name")
-    if resolution is not None and not resolution > 0:
-        raise FleetslamError(f"--resolution must be > 0 metres per cell, got {resolution}")
+    resolution = check_merge_options(
+        method, detector, descriptor, estimator, model, topology, fusion, resolution
+    )
+    if resolution is not None:
+        check_global_size(maps[0], resolution)
     rng = np.random.default_rng() if rng is None else rng
     files = list(files) if files is not None else [None] * len(maps)
-    fn = pair_method(method)
+    fn = refuse_small_maps(pair_method(method), method)
     settings = dict(detector=detector, descriptor=descriptor, estimator=estimator, model=model)
 
     def match(i: int, j: int) -> PairResult:
@@ -95,27 +189,28 @@ def merge_maps(
             maps[i], maps[j], name_a=names[i], name_b=names[j], rng=rng, **settings, **options
         )
 
-    if topology not in ("auto", "star", "graph"):
-        raise FleetslamError(f"unknown topology {topology!r}; choose auto, star or graph")
     if topology == "graph" or (topology == "auto" and len(maps) >= 3):
         from merge.graph import merge_by_graph
 
         def fuse(ms, ts, res):
-            return fuse_maps(ms, ts, res, fusion)
+            return checked_fuse(ms, ts, res, fusion)
 
         # the paper's edge rule c >= 1 assumes strict ratio-tested matches; our pair methods
         # verify every merge on the maps themselves, so accepted pairs are edges by default
         options.setdefault("min_confidence", 0.0)
+        # the graph is given the guarded callable, so the method's own matching options
+        # (brute force for "feature") are applied here, by name
+        min_confidence = options.pop("min_confidence")
         return merge_by_graph(
             maps,
             names,
-            pair_method=method,
+            pair_method=fn,
+            min_confidence=min_confidence,
             files=files,
             rng=rng,
             resolution=resolution,
             fuse=fuse,
-            **settings,
-            **options,
+            **matching_options(method, {**settings, **options}),
         )
     placed, pairs, reasons = place_maps(maps, names, match)
     placements = [
@@ -123,7 +218,7 @@ def merge_maps(
         for k in range(len(maps))
     ]
     idx = sorted(placed)
-    global_map = fuse_maps([maps[k] for k in idx], [placed[k] for k in idx], resolution, fusion)
+    global_map = checked_fuse([maps[k] for k in idx], [placed[k] for k in idx], resolution, fusion)
     return MergeResult(names[0], placements, pairs, global_map)
 
 
@@ -144,10 +239,13 @@ def merge_files(
     paths: Sequence[str | Path], out_dir: str | Path, seed: int | None = 0, **kwargs
 ) -> MergeResult:
     """Read map_server maps, merge them (``merge_maps``; the first is the reference) and write
-    ``out_dir/global.yaml`` + ``global.pgm`` and ``out_dir/merge.json``. FleetslamError for an
-    unreadable or invalid map file."""
+    ``out_dir/global.yaml`` + ``global.pgm`` and ``out_dir/merge.json`` (strict JSON).
+    FleetslamError, before any matching, for unknown names, a bad ``resolution``, an ``out_dir``
+    that cannot be used, and an unreadable or invalid map file."""
     if len(paths) < 2:
         raise FleetslamError("give at least two map YAML files to merge")
+    check_merge_options(**{k: v for k, v in kwargs.items() if k in MERGE_CHOICES})
+    out = OutputFolder(prepare_out_dir(out_dir))
     maps = [read_map(p) for p in paths]
     result = merge_maps(
         maps,
@@ -156,8 +254,6 @@ def merge_files(
         files=[str(p) for p in paths],
         **kwargs,
     )
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_map(result.global_map, out / "global.yaml")
-    (out / "merge.json").write_text(json.dumps(result.to_json(), indent=1))
+    write_map(result.global_map, out.path("global.yaml"))
+    out.write_json(result.to_json(), "merge.json", indent=1)
     return result

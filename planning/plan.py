@@ -14,7 +14,6 @@ unsimplified path is tried, else the request is rejected.
 from __future__ import annotations
 
 import difflib
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -29,12 +28,16 @@ from planning.clearance import blocked_cells, cell_clearance, min_clearance
 from planning.planners import PLANNERS
 from planning.spaces import QCAR_TURNING_RADIUS_M, SPACES, SpaceKind, make_space
 from slam.errors import FleetslamError
+from slam.inputs import number
 from slam.map_server import read_map
 from slam.occupancy_map import OccupancyMap
+from slam.output import OutputFolder, prepare_out_dir
 
 PLAN_FAILED = 3  # exit code of a well-formed request that cannot be met
 MOTION_STEP_CELLS = 0.5  # OMPL checks states this far apart along motions, in cells
 VERIFY_STEP_CELLS = 0.25  # the final path is verified and measured this densely, in cells
+MAX_TIME_S = 3600.0  # a planning time limit beyond an hour is a typo, not a request
+MAX_LENGTH_M = 1000.0  # radius, margin, turning radius: larger is no robot on any map
 
 
 @dataclass
@@ -103,17 +106,12 @@ def plan_path(
             "use rrt or rrtconnect with it"
         )
     start, goal = _pose(start, "start"), _pose(goal, "goal")
-    for name, value in (("radius", radius), ("margin", margin)):
-        if not (math.isfinite(value) and value >= 0):
-            raise FleetslamError(f"{name} must be a number >= 0 metres, got {value}")
-    if not (math.isfinite(time_limit) and time_limit > 0):
-        raise FleetslamError(f"time limit must be > 0 seconds, got {time_limit}")
-    if not turning_radius > 0:
-        raise FleetslamError(f"turning radius must be > 0 metres, got {turning_radius}")
+    radius, margin, time_limit = check_plan_numbers(radius, margin, time_limit)
+    turning_radius = number(turning_radius, "turning radius", 0, MAX_LENGTH_M, True, " m")
     if not (isinstance(seed, int | np.integer) and 0 <= seed < 2**31 - 1):
         raise FleetslamError(f"seed must be an integer 0..2147483646, got {seed!r}")
-    if planner_range is not None and not planner_range > 0:
-        raise FleetslamError(f"planner range must be > 0 metres, got {planner_range}")
+    if planner_range is not None:
+        planner_range = number(planner_range, "planner range", 0, MAX_LENGTH_M, True, " m")
 
     required = radius + margin
     step = VERIFY_STEP_CELLS * grid.resolution
@@ -182,6 +180,16 @@ def densify(points: np.ndarray, step: float) -> np.ndarray:
 
 
 # --- checks ----------------------------------------------------------------------------------
+def check_plan_numbers(radius, margin, time_limit) -> tuple[float, float, float]:
+    """``radius`` and ``margin`` in [0, MAX_LENGTH_M] metres and ``time_limit`` in
+    (0, MAX_TIME_S] seconds, as floats; FleetslamError (exit 2) naming the option otherwise."""
+    return (
+        number(radius, "--radius", 0, MAX_LENGTH_M, unit=" m"),
+        number(margin, "--margin", 0, MAX_LENGTH_M, unit=" m"),
+        number(time_limit, "--time (the time limit)", 0, MAX_TIME_S, low_open=True, unit=" s"),
+    )
+
+
 def _lookup(registry: dict, name: str, what: str):
     if name not in registry:
         near = difflib.get_close_matches(str(name), list(registry), n=1)
@@ -354,13 +362,23 @@ def parse_pose(text: str, name: str) -> tuple[float, ...]:
 
 def plan_file(map_yaml, out_json, start, goal, **options) -> PlanResult:
     """Read a map_server map, plan on it with ``plan_path(grid, start, goal, **options)`` and
-    write ``PlanResult.to_json()`` to ``out_json``. Unreadable input raises FleetslamError with
-    exit code 2, planning failures with exit code 3 (nothing is written then)."""
+    write ``PlanResult.to_json()`` (strict JSON, atomically) to ``out_json``. The output path
+    and the numbers are checked before the map is read. Unreadable or invalid input (the map
+    file, options, ``out_json`` a folder or in a folder that cannot be created) raises
+    FleetslamError with exit code 2, planning failures exit code 3 (nothing is written then)."""
+    out = out_file(out_json)
+    check_plan_numbers(
+        options.get("radius", 0.25), options.get("margin", 0.05), options.get("time_limit", 1.0)
+    )
     result = plan_path(read_map(map_yaml), start, goal, **options)
-    out = Path(out_json)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result.to_json()) + "\n")
-    except OSError as e:
-        raise FleetslamError(f"cannot write {out}: {e.strerror}; give a writable --out") from None
+    out.write_json(result.to_json(), Path(out_json).name, indent=None)
     return result
+
+
+def out_file(path) -> OutputFolder:
+    """The folder of the output file ``path``, created (FleetslamError when ``path`` is a
+    folder, or its folder cannot be created or written)."""
+    path = Path(path)
+    if path.is_dir():
+        raise FleetslamError(f"--out {path} is a folder: give a file name such as {path}/path.json")
+    return OutputFolder(prepare_out_dir(path.parent, "--out folder"))

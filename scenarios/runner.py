@@ -12,7 +12,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +26,7 @@ from scenarios.plan_stage import PlanStage
 from scenarios.recording import NullRecording, Recording
 from scenarios.robot import RobotRun, make_robot_slam
 from scenarios.schema import RobotSpec, Scenario, check_against_world
-from scenarios.signals import sigterm_as_interrupt
+from scenarios.signals import StopRequest
 from sim.drivers import PurePursuit, Teleop
 from sim.floorplans import floorplan_walls, rasterize, walls_bounds, walls_from_occupancy
 from sim.lidar import LidarParams
@@ -34,7 +34,7 @@ from sim.qcar import QCarParams
 from sim.world import SensorFrame, Simulation
 from slam import se2
 from slam.errors import FleetslamError
-from slam.map_server import read_map, write_map
+from slam.map_server import read_world_map, write_map
 from slam.occupancy_map import OccupancyMap
 from slam.output import OutputFolder, prepare_out_dir
 from slam.trajectory import write_tum
@@ -70,7 +70,7 @@ def world_walls(scenario: Scenario, base_dir: Path) -> np.ndarray:
             raise FleetslamError("world.walls is empty: give at least one [x1, y1, x2, y2]")
         return walls
     path = Path(world.map)
-    grid = read_map(path if path.is_absolute() else base_dir / path)
+    grid = read_world_map(path if path.is_absolute() else base_dir / path)
     return walls_from_occupancy(grid.occupied, grid.resolution, grid.origin[:2])
 
 
@@ -191,8 +191,8 @@ class Runner:
         interrupted = True
         start = time.perf_counter()
         try:
-            with sigterm_as_interrupt() if _main_thread() else nullcontext():
-                self.steps(progress, start)
+            with StopRequest() as stop:
+                self.steps(progress, start, stop)
             interrupted = False
         finally:
             with _signals_held():  # a second Ctrl-C must not cut the run folder short
@@ -203,8 +203,10 @@ class Runner:
                 self.rec.close()
         return RunResult(self.out_dir, metrics, interrupted)
 
-    def steps(self, progress: Callable[[float, float, float], None], start: float) -> None:
-        """The main loop: every physics step, the stages of the pipeline in data-flow order."""
+    def steps(self, progress: Callable[[float, float, float], None], start: float,
+              stop: StopRequest) -> None:  # fmt: skip
+        """The main loop: every physics step, the stages of the pipeline in data-flow order;
+        a signal stops it between steps."""
         self.record_static()
         timed = self.stopwatch
         while self.sim.t < self.scenario.duration - 1e-9:
@@ -224,6 +226,7 @@ class Runner:
                     self.write_metrics(self.metrics(interrupted=True, score_maps=False))
             self.wall_seconds = time.perf_counter() - start
             progress(self.sim.t, self.scenario.duration, self.realtime_factor())
+            stop.check()
         if self.merger is not None:
             self.collect_merge()  # the merge started at the last tick
 

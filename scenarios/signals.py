@@ -6,6 +6,7 @@ unwinds through the runner's ``finally`` like a KeyboardInterrupt."""
 from __future__ import annotations
 
 import signal
+import threading
 from contextlib import contextmanager
 
 
@@ -34,3 +35,39 @@ def sigterm_as_interrupt():
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+class StopRequest:
+    """SIGINT and SIGTERM ask for a stop at a safe point: the handler only notes the signal,
+    and the loop calls ``check()`` between steps, so no signal lands in the middle of a SLAM
+    update and leaves its state half-written. A second signal stops at once.
+
+    A context manager; outside the main thread (where handlers cannot be set) it does nothing.
+    """
+
+    def __init__(self):
+        self.signum: int | None = None
+        self._previous: dict = {}
+
+    def __enter__(self) -> StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                # a background job started by a script ignores SIGINT: leave it so (POSIX)
+                if signal.getsignal(sig) is not signal.SIG_IGN:
+                    self._previous[sig] = signal.signal(sig, self._note)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+    def _note(self, signum, frame) -> None:
+        if self.signum is not None:
+            raise Interrupted(signum)
+        self.signum = signum
+
+    def check(self) -> None:
+        """Raise ``Interrupted`` if a signal arrived since the last check."""
+        if self.signum is not None:
+            raise Interrupted(self.signum)

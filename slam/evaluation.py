@@ -5,6 +5,7 @@ All functions are pure: trajectories are (stamps (N,), poses (N, 3)) in metres /
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,6 +13,7 @@ import numpy as np
 
 from slam import se2
 from slam.errors import FleetslamError
+from slam.inputs import read_text_file
 from slam.occupancy_map import OccupancyMap
 
 
@@ -56,32 +58,40 @@ def rpe(estimate, truth, delta: int = 1) -> tuple[float, float]:
 
 @dataclass
 class Relations:
-    """Kuemmerle relations: stamp texts (M, 2) as written, and relative poses (M, 3)."""
+    """Kuemmerle relations: stamp texts (M, 2) as written, relative poses (M, 3), and the file
+    they came from (for messages)."""
 
     stamps: list[tuple[str, str]]
     poses: np.ndarray
+    source: str = "the relations"
 
 
 def read_relations(path) -> Relations:
     """Read a relations file: ``t1 t2 x y z roll pitch yaw`` per line (m, rad); the relative
-    pose of the robot at t2 seen from t1 (Kuemmerle et al. 2009)."""
+    pose of the robot at t2 seen from t1 (Kuemmerle et al. 2009). Comments, short lines and
+    lines that are not numbers (headers) are ignored; a line whose numbers are NaN or infinite
+    is an error naming the line, and so is a file without any relation."""
     path = Path(path)
-    if not path.is_file():
-        raise FleetslamError(f"relations file not found: {path}")
+    text = read_text_file(path, "relations file")
     stamps, poses = [], []
-    for line in path.read_text().splitlines():
+    for number, line in enumerate(text.splitlines(), 1):
         tok = line.split()
         if len(tok) < 8 or tok[0].startswith("#"):
             continue
         try:
-            poses.append([float(tok[2]), float(tok[3]), float(tok[7])])
-            float(tok[0]), float(tok[1])
+            values = [float(v) for v in tok[:8]]
         except ValueError:
             continue
+        if not all(math.isfinite(v) for v in values):
+            raise FleetslamError(
+                f"{path}: line {number} has a NaN or infinite value ({' '.join(tok[:8])}); "
+                "fix or delete that relation"
+            )
+        poses.append([values[2], values[3], values[7]])
         stamps.append((tok[0], tok[1]))
     if not stamps:
         raise FleetslamError(f"{path}: no relation lines 't1 t2 x y z roll pitch yaw'")
-    return Relations(stamps, np.array(poses, float))
+    return Relations(stamps, np.array(poses, float), str(path))
 
 
 @dataclass
@@ -106,7 +116,9 @@ def relations_error(stamps, poses, relations: Relations) -> RelationsScore:
     """The metric of Kuemmerle et al., "On measuring the accuracy of SLAM algorithms", Auton.
     Robots 27(4), 2009, sec. 3: for each relation whose both timestamps are trajectory stamps
     (matched to the millisecond), error = inv(expected) * inv(P1) * P2; returns mean +- std of
-    |translation| (m) and |rotation| (deg). ``stamps`` may be floats or the log's texts."""
+    |translation| (m) and |rotation| (deg). ``stamps`` may be floats or the log's texts.
+    Raises FleetslamError when no relation joins two of the stamps (a mean of nothing is not a
+    score: the relations belong to another log, or too few scans were used)."""
     keys = {}
     for i, t in enumerate(stamps):
         keys.setdefault(_ms(t if isinstance(t, str) else repr(float(t))), i)
@@ -121,7 +133,11 @@ def relations_error(stamps, poses, relations: Relations) -> RelationsScore:
         re.append(abs(np.rad2deg(se2.wrap_angle(e[2]))))
     te, re = np.array(te), np.array(re)
     if len(te) == 0:
-        return RelationsScore(0, *(float("nan"),) * 4, te, re)
+        raise FleetslamError(
+            f"no relation of {relations.source} matches a scan of the log "
+            f"({len(relations.stamps)} relations, {len(keys)} scan stamps): is it the relations "
+            "file of this log?"
+        )
     return RelationsScore(
         len(te), float(te.mean()), float(te.std()), float(re.mean()), float(re.std()), te, re
     )

@@ -3,7 +3,13 @@
 
 Every reader returns a ``LaserLog``: plain ``LaserRecord``s in time order (ranges in metres,
 angles in radians in the laser frame, odometry (x, y, theta) in m/rad) and the number of lines
-it skipped as malformed. ``stamp_text`` keeps each timestamp exactly as written so results can
+it skipped as malformed. A line is malformed when it does not parse, when its beam count does
+not match its ranges, or when a range, angle, pose or stamp is NaN (or -inf): such a line is a
+corrupted record, not a scan without returns, so it is skipped and counted rather than guessed
+at. A +inf range is read as "no return" (ROS LaserScan's convention, which converted logs keep),
+like 0 and the format's own maximum reading. A log with no valid scan is an error.
+
+``stamp_text`` keeps each timestamp exactly as written so results can
 be written back with the same digits (see ../shared/data/SOURCES.md for each file's quirks).
 """
 
@@ -11,6 +17,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -65,6 +72,8 @@ def _open_text(path: Path):
 
 def _check(path) -> Path:
     path = Path(path)
+    if path.is_dir():
+        raise FleetslamError(f"log file {path} is a folder: give the log file itself")
     if not path.is_file():
         raise FleetslamError(f"log file not found: {path}")
     return path
@@ -86,6 +95,8 @@ def _robotlaser1(tok: list[str], max_reading: float) -> LaserRecord:
     #   laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv fwd side turn ts host ts
     start, fov, max_range = float(tok[2]), float(tok[3]), float(tok[5])
     n = int(tok[8])
+    if n <= 0 or not max_range > 0:
+        raise ValueError("bad ROBOTLASER1 beam count or max range")
     ranges = np.array(tok[9 : 9 + n], float)
     m = int(tok[9 + n])
     rest = tok[10 + n + m :]
@@ -98,13 +109,34 @@ def _robotlaser1(tok: list[str], max_reading: float) -> LaserRecord:
 
 
 def _record(stamp_text, ranges, angles, odom, max_reading) -> LaserRecord:
+    """A checked LaserRecord; ValueError (the line is malformed) for NaN or -inf ranges, a
+    non-finite angle, pose or stamp, or a beam count that does not match the ranges."""
     stamp = float(stamp_text)
-    if not (np.all(np.isfinite(odom)) and np.isfinite(stamp)):
-        raise ValueError("non-finite pose or stamp")
-    ranges = np.where(
-        (ranges <= 0) | (ranges >= max_reading) | ~np.isfinite(ranges), np.inf, ranges
-    )
+    if not (np.all(np.isfinite(odom)) and np.isfinite(stamp) and np.all(np.isfinite(angles))):
+        raise ValueError("non-finite pose, angle or stamp")
+    if len(ranges) == 0 or len(ranges) != len(angles):
+        raise ValueError("beam count does not match the ranges")
+    if np.isnan(ranges).any() or (ranges == -np.inf).any():
+        raise ValueError("NaN or -inf range")
+    ranges = np.where((ranges <= 0) | (ranges >= max_reading), np.inf, ranges)
     return LaserRecord(stamp, stamp_text, ranges, angles, odom)
+
+
+def _no_scans(path: Path, what: str, lines: int, skipped: int) -> FleetslamError:
+    """The error for a log without one valid scan, with the counts that say why."""
+    return FleetslamError(
+        f"{path}: no {what} in this log ({lines} lines read, {skipped} malformed): "
+        "is it a laser log of a supported format (CARMEN, intel_gfs .json, exp2 .dat)?"
+    )
+
+
+def _max_reading(params: dict) -> float:
+    """The log's ``robot_front_laser_max`` PARAM (m) when it is a positive number, else 80 m."""
+    try:
+        value = float(params.get("robot_front_laser_max", 80.0))
+    except ValueError:
+        return 80.0
+    return value if np.isfinite(value) and value > 0 else 80.0
 
 
 def read_carmen(path, max_reading: float | None = None) -> LaserLog:
@@ -124,13 +156,10 @@ def read_carmen(path, max_reading: float | None = None) -> LaserLog:
                 if tok[0] == "PARAM" and len(tok) >= 3:
                     params[tok[1]] = tok[2]
                 lines.append(tok)
-    except (OSError, EOFError, gzip.BadGzipFile) as e:
-        raise FleetslamError(f"{path}: cannot read the log ({e})") from None
+    except (OSError, EOFError, zlib.error, gzip.BadGzipFile) as e:
+        raise FleetslamError(f"{path}: cannot read the log ({e}); is it truncated?") from None
     if max_reading is None:
-        try:
-            max_reading = float(params.get("robot_front_laser_max", 80.0))
-        except ValueError:
-            max_reading = 80.0
+        max_reading = _max_reading(params)
     scans, odometry, skipped = [], [], 0
     for tok in lines:
         try:
@@ -139,11 +168,14 @@ def read_carmen(path, max_reading: float | None = None) -> LaserLog:
             elif tok[0] == "ROBOTLASER1":
                 scans.append(_robotlaser1(tok, max_reading))
             elif tok[0] == "ODOM":
-                odometry.append([float(tok[7]), float(tok[1]), float(tok[2]), float(tok[3])])
+                odo = [float(tok[7]), float(tok[1]), float(tok[2]), float(tok[3])]
+                if not np.all(np.isfinite(odo)):
+                    raise ValueError("non-finite odometry")
+                odometry.append(odo)
         except (ValueError, IndexError):
             skipped += 1
     if not scans:
-        raise FleetslamError(f"{path}: no FLASER or ROBOTLASER1 scans in this log")
+        raise _no_scans(path, "FLASER or ROBOTLASER1 scans", len(lines), skipped)
     scans.sort(key=lambda s: s.stamp)
     odo = np.array(odometry, float).reshape(-1, 4)
     return LaserLog(scans, odo, skipped, params, max_reading)
@@ -154,11 +186,13 @@ def read_intel_json(path) -> LaserLog:
     180 beams over 180 degrees from -90, raw odometry poses, unix timestamps (the keys)."""
     path = _check(path)
     try:
-        data = json.loads(path.read_text())["map"]
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise FleetslamError(f"{path}: not an intel_gfs JSON file ({e})") from None
+        data = json.loads(path.read_bytes())["map"]
+        items = list(data.items())
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError) as e:
+        kind = type(e).__name__
+        raise FleetslamError(f"{path}: not an intel_gfs JSON file ({kind}: {e})") from None
     scans, skipped = [], 0
-    for key, v in data.items():
+    for key, v in items:
         try:
             ranges = np.asarray(v["range"], float)
             n = len(ranges)
@@ -167,6 +201,8 @@ def read_intel_json(path) -> LaserLog:
             scans.append(_record(key, ranges, angles, odom, 80.0))
         except (ValueError, KeyError, TypeError):
             skipped += 1
+    if not scans:
+        raise _no_scans(path, "valid scans", len(items), skipped)
     scans.sort(key=lambda s: s.stamp)
     return LaserLog(scans, np.zeros((0, 4)), skipped, {}, 80.0)
 
@@ -178,6 +214,19 @@ EXP2_WHEEL_RADIUS = 0.077
 EXP2_HALF_AXLE = 0.165
 EXP2_TICKS_TO_RAD = np.deg2rad(180.0 / 2000.0)  # mines.py: degrees = ticks * 180 / 2000
 EXP2_NO_DETECTION = 4.0
+
+
+def _exp2_row(tok: list[str]) -> tuple[str, float, float, np.ndarray]:
+    """(microsecond stamp text, left count, right count, ranges mm) of an exp2 line; ValueError
+    when it is short, not numbers, or not finite (see the module docstring)."""
+    digits = tok[0].lstrip("-") if tok else ""
+    if len(tok) < 24 + EXP2_BEAMS or not (digits.isascii() and digits.isdigit()):
+        raise ValueError("short exp2 line or bad stamp")
+    left, right = float(tok[2]), float(tok[3])
+    mm = np.array(tok[24 : 24 + EXP2_BEAMS], float)
+    if not (np.isfinite(left) and np.isfinite(right)) or np.isnan(mm).any():
+        raise ValueError("non-finite wheel counts or ranges")
+    return tok[0], left, right, mm
 
 
 def read_exp2(path) -> LaserLog:
@@ -194,22 +243,13 @@ def read_exp2(path) -> LaserLog:
                 if not tok:
                     continue
                 try:
-                    if len(tok) < 24 + EXP2_BEAMS:
-                        raise ValueError
-                    rows.append(
-                        (
-                            tok[0],
-                            float(tok[2]),
-                            float(tok[3]),
-                            np.array(tok[24 : 24 + EXP2_BEAMS], float),
-                        )
-                    )
+                    rows.append(_exp2_row(tok))
                 except ValueError:
                     skipped += 1
-    except OSError as e:
-        raise FleetslamError(f"{path}: cannot read the log ({e})") from None
+    except (OSError, EOFError, zlib.error, gzip.BadGzipFile) as e:
+        raise FleetslamError(f"{path}: cannot read the log ({e}); is it truncated?") from None
     if not rows:
-        raise FleetslamError(f"{path}: no scan lines (707 tokens) in this file")
+        raise _no_scans(path, "valid scan lines (706 tokens)", skipped, skipped)  # all skipped
     angles = -EXP2_FOV / 2 + EXP2_FOV * np.arange(EXP2_BEAMS) / (EXP2_BEAMS - 1)
     pose = np.zeros(3)
     scans = []

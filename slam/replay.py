@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
-import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from slam.errors import FleetslamError
 from slam.evaluation import RelationsScore, read_relations, relations_error
 from slam.grid_slam import GridSlam, make_grid_slam
-from slam.logs import read_log
+from slam.inputs import number
+from slam.logs import LaserLog, read_log
 from slam.map_server import write_map
+from slam.occupancy_map import check_grid_size
+from slam.output import OutputFolder, prepare_out_dir
 from slam.trajectory import write_tum
 
 
@@ -28,6 +30,33 @@ class ReplayResult:
     paths: dict = field(default_factory=dict)
 
 
+MAX_R = 1000.0  # cells per metre (1 mm cells): beyond it no log's map fits any grid limit
+MAX_RANGE_M = 1000.0  # metres: no laser of a log sees further
+GROW_MARGIN_M = 5.0  # slam.grid.LogOddsGrid pads this much around what a scan reaches
+
+
+def check_replay_options(r, T, max_range, no_return_range) -> tuple[float, float, float, float]:
+    """The replay's numbers checked (FleetslamError naming the option): r in (0, MAX_R]
+    cells/m, T > 0 Hz, max_range in (0, MAX_RANGE_M] m, no_return_range in [0, max_range] m."""
+    r = number(r, "--r", 0, MAX_R, low_open=True, unit=" cells per metre")
+    T = number(T, "--T", 0, low_open=True, unit=" scans per second")
+    max_range = number(max_range, "--max-range", 0, MAX_RANGE_M, low_open=True, unit=" m")
+    no_return_range = number(no_return_range, "no_return_range", 0, max_range, unit=" m")
+    return r, T, max_range, no_return_range
+
+
+def check_map_size(log: LaserLog, path, r: float, max_range: float, no_return_range: float):
+    """Refuse, before any grid is allocated, a replay whose map would exceed the grid size
+    limit: the map spans about the odometry's bounding box plus the farthest used return (and
+    the traced no-return range) on every side, plus the grid's growth margin, at r cells/m."""
+    odom = np.array([rec.odom[:2] for rec in log.scans])
+    finite = [rec.ranges[np.isfinite(rec.ranges)] for rec in log.scans]
+    longest = max((float(f.max()) for f in finite if len(f)), default=0.0)
+    reach = max(min(longest, max_range), no_return_range) + GROW_MARGIN_M
+    width, height = odom.max(0) - odom.min(0) + 2 * reach
+    check_grid_size(height * r, width * r, f"{path} at --r {r:g}")
+
+
 def replay_log(
     path,
     r: float = 20.0,
@@ -38,32 +67,46 @@ def replay_log(
     no_return_range: float = 0.0,
     backend="graph",
     max_scans: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
     **slam_options,
 ) -> ReplayResult:
     """Replay the log at ``path`` (CARMEN .log/.gz, intel_gfs .json or exp2 .dat) through
     GridSlam at ``r`` cells/m and ``T`` Hz; ranges beyond ``max_range`` m are treated as no
     return. Writes ``trajectory.tum`` (the log's timestamps, exactly as written), ``map.yaml``
-    + ``map.pgm`` and ``metrics.json`` into ``out_dir`` (if given). With a ``relations`` file
-    the trajectory is scored by the Kuemmerle et al. 2009 metric. ``backend`` as in
-    ``make_grid_slam`` ('graph', 'none', or a dict of back-end settings). ``no_return_range`` m of
-    free space is traced along beams without a return (0: none; real logs' max readings are
-    often glass or open doors)."""
-    if not r > 0 or not T > 0:
-        raise FleetslamError("--r and --T must be > 0 (cells per metre, scans per second)")
+    + ``map.pgm`` and ``metrics.json`` (strict JSON) into ``out_dir`` (if given; checked before
+    the SLAM runs). With a ``relations`` file the trajectory is scored by the Kuemmerle et al.
+    2009 metric. ``backend`` as in ``make_grid_slam`` ('graph', 'none', or a dict of back-end
+    settings). ``no_return_range`` m of free space is traced along beams without a return (0:
+    none; real logs' max readings are often glass or open doors). ``progress(done, total)`` is
+    called after every scan of the log fed to the SLAM (total = the scans to be fed).
+
+    Raises FleetslamError for invalid options, an unreadable log or relations file, a map that
+    would exceed the grid size limit, and relations of which none matches the log (the output
+    files are written first in that last case, so the SLAM's work is not lost).
+    """
+    r, T, max_range, no_return_range = check_replay_options(r, T, max_range, no_return_range)
+    out = OutputFolder(prepare_out_dir(out_dir)) if out_dir is not None else None
     log = read_log(path)
     rel = read_relations(relations) if relations is not None else None
+    max_range = min(max_range, log.max_range)
+    check_map_size(log, path, r, max_range, no_return_range)
+    if rel is not None:  # a wrong relations file is found before the SLAM runs
+        relations_error([rec.stamp_text for rec in log.scans], _placeholder(log), rel)
     slam = make_grid_slam(
         r,
         T,
         backend=backend,
-        max_range=min(max_range, log.max_range),
+        max_range=max_range,
         no_return_range=no_return_range,
         **slam_options,
     )
     texts = []
-    for rec in log.scans[:max_scans]:
+    scans = log.scans[:max_scans]
+    for done, rec in enumerate(scans, 1):
         if slam.add_scan(rec.stamp, rec.ranges, rec.angles, rec.odom):
             texts.append(rec.stamp_text)
+        if progress is not None:
+            progress(done, len(scans))
     _, poses = slam.trajectory()
     grid = slam.map()
     metrics = {
@@ -81,26 +124,34 @@ def replay_log(
         "odometry_jumps": slam.stats.jumps,
         "skipped_lines": log.skipped_lines,
     }
-    score = None
+    score, failure = None, None
     if rel is not None:
-        score = relations_error(texts, poses, rel)
-        metrics.update(
-            relations_used=score.used,
-            trans_error_mean_m=score.trans_mean,
-            trans_error_std_m=score.trans_std,
-            rot_error_mean_deg=score.rot_mean_deg,
-            rot_error_std_deg=score.rot_std_deg,
-        )
+        try:
+            score = relations_error(texts, poses, rel)
+        except FleetslamError:  # the log matched: too few scans were used at this T
+            failure = FleetslamError(
+                f"no relation of {rel.source} joins two of the {len(texts)} scans the SLAM used "
+                f"at --T {T:g}: raise --T to use more scans"
+            )  # written into metrics.json, raised once the files exist
+            metrics.update(relations_used=0, relations_error=str(failure))
+        else:
+            metrics.update(
+                relations_used=score.used,
+                trans_error_mean_m=score.trans_mean,
+                trans_error_std_m=score.trans_std,
+                rot_error_mean_deg=score.rot_mean_deg,
+                rot_error_std_deg=score.rot_std_deg,
+            )
     paths = {}
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        paths["trajectory"] = write_tum(out / "trajectory.tum", texts, poses)
-        paths["map"] = write_map(grid, out / "map.yaml")
-        paths["metrics"] = out / "metrics.json"
-        clean = {
-            k: (None if isinstance(v, float) and not np.isfinite(v) else v)
-            for k, v in metrics.items()
-        }
-        paths["metrics"].write_text(json.dumps(clean, indent=2))
+    if out is not None:
+        paths["trajectory"] = write_tum(out.path("trajectory.tum"), texts, poses)
+        paths["map"] = write_map(grid, out.path("map.yaml"))
+        paths["metrics"] = out.write_json(metrics, "metrics.json")
+    if failure is not None:
+        raise failure
     return ReplayResult(slam, texts, metrics, score, paths)
+
+
+def _placeholder(log: LaserLog) -> np.ndarray:
+    """Identity poses, one per scan of the log: enough to see whether relations match it."""
+    return np.zeros((len(log.scans), 3))
