@@ -1,5 +1,5 @@
 """Success rate of the wide-window loop matcher against the initial error, beside the
-loop-closure paper's tables (Corso & Zakhor 2013, Sec. 3.1; protocol in slam/loop_robustness.py).
+loop-closure paper's tables (Corso & Zakhor 2013, Sec. 3.1; protocol in scenarios/experiments/loop_protocol.py).
 
     .venv/bin/python benchmarks/loop_closure.py [--trials 100] [--pairs 60] [--seed 0]
         [--logs intel fr079 office loop]
@@ -27,7 +27,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 
 import numpy as np  # noqa: E402
 
-from slam.loop_robustness import (  # noqa: E402
+from scenarios.experiments.loop_protocol import (  # noqa: E402
     JOINT_LEVELS,
     PAPER_JOINT,
     PAPER_SIGMA_T,

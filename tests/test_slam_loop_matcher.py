@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from scenarios.experiments.loop_protocol import loop_pairs, robustness_trial
 from slam import se2
 from slam.loop_matcher import WideWindowMatcher, max_pyramid, render_submap
-from slam.loop_robustness import loop_pairs, robustness_trial
 from tests.slam_loop_world import CORRIDOR, ROOM, scan
 
 
@@ -88,7 +88,7 @@ def test_real_intel_revisit_from_large_error(intel):
 
 
 def test_success_rates_on_simulated_revisits():
-    from slam.loop_robustness import success_rates
+    from scenarios.experiments.loop_protocol import success_rates
     from tests.slam_loop_world import loop_path
 
     rng = np.random.default_rng(7)

@@ -20,6 +20,7 @@ here lost the section body, so the protocol below is ours and is stated in full:
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -150,8 +151,6 @@ def robustness_trial(
 ) -> Trial:
     """Perturb the pair's true pose by N(0, sigma_t^2) per axis (m) and N(0, sigma_theta^2)
     (rad), run the wide-window matcher with a window of three sigmas, and score the result."""
-    import time
-
     noise = rng.normal(0.0, 1.0, 3) * [sigma_t, sigma_t, sigma_theta]
     initial = pair.truth + noise
     initial[2] = se2.wrap_angle(initial[2])

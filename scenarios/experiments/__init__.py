@@ -1,0 +1,146 @@
+"""The built-in experiments of ``fleetslam sweep``: the papers' tables and figures as sweeps.
+
+An experiment is a list of cases (plain dicts of parameters, each with its seed and run index),
+a pure case function (params -> plain dict of results; randomness only from the case's seed)
+and a report function that turns every (params, result) into CSV, Markdown tables, PNG figures
+shaped like the papers' and ``report.md`` with our numbers beside the published ones. Only
+numbers found in the stored paper texts (../shared/papers) are quoted; where a table or figure
+did not survive the text extraction, the report says so.
+
+The package: this module is the registry (``Experiment``, ``register``, ``experiment_named``
+and the list of built-in experiments below); ``report`` the shared report helpers (CSV,
+Markdown tables, figures, the report files); ``inputs`` the inputs shared by many cases (a
+drive, a SLAM map), memoised per process so a worker computes each once; one module per
+experiment (its cases, case function and report); ``map_pairs`` and ``loop_protocol`` the map
+pairs and loop-closure trials with a known truth that the experiments score against.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from scenarios.experiments import (
+    detectors,
+    heterogeneous_maps,
+    histogram_coverage,
+    loop_closure_robustness,
+    merge_methods,
+    msac_vs_ransac,
+)
+from scenarios.experiments.heterogeneous_maps import PAPER_NS, PAPER_SIZE
+from scenarios.experiments.histogram_coverage import PAPER_COVERAGE
+from slam.errors import FleetslamError
+
+__all__ = [
+    "EXPERIMENTS",
+    "PAPER_COVERAGE",
+    "PAPER_NS",
+    "PAPER_SIZE",
+    "Experiment",
+    "experiment_named",
+    "register",
+]
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """``cases(runs, quick) -> [params]``, ``run(params) -> result``, ``report(pairs, out_dir,
+    quick) -> [files]`` with pairs = [(params, result)]; ``default_runs`` when --runs is not
+    given."""
+
+    name: str
+    summary: str
+    cases: Callable[[int, bool], list[dict]]
+    run: Callable[[dict], dict]
+    report: Callable[[list[tuple[dict, dict]], Path, bool], list[Path]]
+    default_runs: int = 1
+
+
+EXPERIMENTS: dict[str, Experiment] = {}
+
+
+def register(exp: Experiment) -> Experiment:
+    """Add an experiment; a duplicate name is a programming error."""
+    if exp.name in EXPERIMENTS:
+        raise ValueError(f"experiment {exp.name!r} is already registered")
+    EXPERIMENTS[exp.name] = exp
+    return exp
+
+
+def experiment_named(name: str) -> Experiment:
+    """The registered experiment ``name``; FleetslamError with a did-you-mean otherwise."""
+    if name in EXPERIMENTS:
+        return EXPERIMENTS[name]
+    close = difflib.get_close_matches(name, list(EXPERIMENTS), n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    raise FleetslamError(
+        f"unknown experiment {name!r}; {hint}choose one of: {', '.join(EXPERIMENTS)}"
+    )
+
+
+# --- the built-in experiments, in the order `fleetslam sweep` lists them ----------------------
+
+register(
+    Experiment(
+        "heterogeneous-maps",
+        "cooperative SLAM paper Table I / Fig. 1: Ns, m x n, Ct, ATE over r and T",
+        heterogeneous_maps.hetero_cases,
+        heterogeneous_maps.hetero_run,
+        heterogeneous_maps.hetero_report,
+        default_runs=1,
+    )
+)
+register(
+    Experiment(
+        "detectors",
+        "cooperative SLAM paper Figs. 3-7: detectability, inlier precision/cardinality, "
+        "rotation RMSE, average time",
+        detectors.detector_cases,
+        detectors.detector_run,
+        detectors.detector_report,
+        default_runs=100,
+    )
+)
+register(
+    Experiment(
+        "msac-vs-ransac",
+        "feature-based merging paper tables: time, inliers, errors, acceptance index",
+        msac_vs_ransac.msac_cases,
+        msac_vs_ransac.msac_run,
+        msac_vs_ransac.msac_report,
+        default_runs=20,
+    )
+)
+register(
+    Experiment(
+        "histogram-coverage",
+        "histogram paper Tables I-II: pixel coverage of each source and overlap",
+        histogram_coverage.coverage_cases,
+        histogram_coverage.coverage_run,
+        histogram_coverage.coverage_report,
+        default_runs=10,
+    )
+)
+register(
+    Experiment(
+        "loop-closure-robustness",
+        "loop-closure paper tables: success rate against sigma_T, sigma_theta and both",
+        loop_closure_robustness.loop_cases,
+        loop_closure_robustness.loop_run,
+        loop_closure_robustness.loop_report,
+        default_runs=10,
+    )
+)
+register(
+    Experiment(
+        "merge-methods",
+        "feature, histogram, graph and baseline merging over overlap and resolution ratio",
+        merge_methods.merge_cases,
+        merge_methods.merge_run,
+        merge_methods.merge_report,
+        default_runs=10,
+    )
+)
