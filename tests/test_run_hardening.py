@@ -18,6 +18,7 @@ import yaml
 
 from scenarios.runner import Runner
 from scenarios.schema import parse_scenario
+from scenarios.signals import Interrupted, StopRequest
 from slam.errors import FleetslamError
 from slam.output import OutputFolder, prepare_out_dir, strict_json
 
@@ -84,7 +85,8 @@ def test_out_dir_that_is_a_file_is_refused(tmp_path):
     [
         (room(robots=[robot(route=[[6, 3], [9, 3]])]), r"robots.0.route.1 \(9, 3\) is outside"),
         (room(plan={"robot": "q1", "goal": [3, 60]}), r"plan.goal \(3, 60\) is outside"),
-        (room(robots=[robot(faults={"kidnap": {"at": 1, "to": [8.0, 3.0, 0.0]}})]), r"footprint at \(8.00"),
+        (room(robots=[robot(faults={"kidnap": {"at": 1, "to": [8.0, 3.0, 0.0]}})]),
+         r"footprint at \(8.00"),
         (room(robots=[robot(slam={"r": 100})], world={"walls": [[0, 0, 300, 0], [0, 0, 0, 6]]}),
          "exceeds the limit"),
         (room(merge={"detector": "surf"}), "unknown detector 'surf'"),
@@ -190,3 +192,17 @@ def test_sigkill_leaves_the_last_metrics_checkpoint(tmp_path):
     metrics = read_strict(out / "metrics.json")
     assert metrics["interrupted"] is True and metrics["sim_seconds"] >= first > 0
     assert "q1" in metrics["robots"]
+
+
+def test_a_signal_stops_the_loop_at_the_next_check_and_a_second_at_once():
+    with StopRequest() as stop:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)
+        assert stop.signum == signal.SIGTERM  # noted, nothing raised mid-step
+        with pytest.raises(Interrupted) as first:
+            stop.check()
+        assert first.value.exit_code == 143
+        with pytest.raises(Interrupted):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+    assert signal.getsignal(signal.SIGTERM) is not stop._note  # handlers restored
