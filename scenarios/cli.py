@@ -1,16 +1,47 @@
 """The ``fleetslam`` command line. Each command parses its arguments and calls one library
-function; a FleetslamError becomes one line on stderr and a non-zero exit, never a traceback."""
+function; every error (a FleetslamError, a bad option, an unknown command) becomes one line
+``error: ...`` on stderr and a non-zero exit, never a traceback.
+
+Exit codes: 0 done, 2 bad input (options, files), 3 a well-formed request that cannot be met
+(``plan``: blocked start or goal, no path), 130 interrupted by Ctrl-C, 143 stopped by SIGTERM.
+``fleetslam run`` prints its run folder's path on stdout (everything else goes to stderr).
+"""
 
 from __future__ import annotations
 
+import inspect
+import ipaddress
+import math
+import os
+import signal
+import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from urllib.parse import quote
 
 import typer
 
+from scenarios.signals import exit_code_of, sigterm_as_interrupt
 from slam.errors import FleetslamError
+from slam.output import prepare_out_dir
+
+try:  # typer >= 0.20 vendors click as typer._click; older typer uses click itself
+    from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError
+except ImportError:  # pragma: no cover
+    from click.exceptions import ClickException, NoArgsIsHelpError, UsageError
+
+try:
+    from scenarios.schema import MAX_DURATION
+except ImportError:  # pragma: no cover - the schema's bound, if it has one
+    MAX_DURATION = 36_000.0
+
+MAX_SEED = 2**32 - 1
+MAX_R = 100.0  # cells per metre (1 cm cells), as the scenario schema's slam.r
+MAX_WORKERS = 256
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False)
 
@@ -21,6 +52,118 @@ def fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
+@contextmanager
+def reported() -> Iterator[None]:
+    """A FleetslamError inside the block becomes a one-line error and its exit code."""
+    try:
+        yield
+    except FleetslamError as e:
+        fail(str(e), e.exit_code)
+
+
+# --- option types: finite numbers in a range, checked before anything runs ------------------
+def _range_text(lo, hi, lo_open: bool, unit: str) -> str:
+    left = f"> {lo:g}" if lo_open else f">= {lo:g}"
+    return f"a finite number {left} and <= {hi:g}{unit}"
+
+
+def number(
+    option: str, lo: float, hi: float, *, lo_open: bool = False, unit: str = ""
+) -> Callable[[str], float]:
+    """A typer ``parser`` for ``option``: a finite float in [lo, hi] (or (lo, hi])."""
+
+    def parse(text) -> float:
+        if isinstance(text, float):
+            value = text
+        else:
+            try:
+                value = float(text)
+            except (TypeError, ValueError):
+                value = math.nan
+        ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
+        if not ok:
+            want = _range_text(lo, hi, lo_open, unit)
+            raise typer.BadParameter(f"give {want}, got {text!r}", param_hint=f"'{option}'")
+        return value
+
+    return parse
+
+
+def integer(option: str, lo: int, hi: int) -> Callable[[str], int]:
+    """A typer ``parser`` for ``option``: an integer in [lo, hi]."""
+
+    def parse(text) -> int:
+        try:
+            value = int(str(text).strip())
+        except ValueError:
+            value = None
+        if value is None or not lo <= value <= hi:
+            raise typer.BadParameter(
+                f"give an integer from {lo} to {hi}, got {text!r}", param_hint=f"'{option}'"
+            )
+        return value
+
+    return parse
+
+
+def _numbers(text: str | None, option: str, lo: float, hi: float) -> list[float] | None:
+    """A comma-separated list of finite numbers in (lo, hi], or None."""
+    if text is None:
+        return None
+    parse = number(option, lo, hi, lo_open=True)
+    values = [parse(v.strip()) for v in text.split(",") if v.strip()]
+    if not values:
+        raise typer.BadParameter(
+            f"give a comma-separated list of numbers, e.g. 8,14,20; got {text!r}",
+            param_hint=f"'{option}'",
+        )
+    return values
+
+
+SEED_HELP = f"Override the scenario's seed (0..{MAX_SEED})."
+Seed = integer("--seed", 0, MAX_SEED)
+Duration = number("--duration", 0, MAX_DURATION, lo_open=True, unit=" s")
+
+
+@contextmanager
+def new_out_dir(path: Path, what: str = "--out") -> Iterator[Path]:
+    """``prepare_out_dir(path)``; if the block then fails with a user error, a folder this
+    call created is removed again when it is still empty (nothing ran)."""
+    existed = path.exists()
+    prepare_out_dir(path, what)
+    try:
+        yield path
+    except FleetslamError:
+        if not existed:
+            try:
+                path.rmdir()
+            except OSError:
+                pass
+        raise
+
+
+def _version(value: bool) -> None:
+    if value:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            typer.echo(f"fleetslam {version('fleetslam')}")
+        except PackageNotFoundError:  # pragma: no cover - running from a source tree
+            typer.echo("fleetslam (not installed)")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def fleetslam(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """Multi-robot 2D lidar SLAM testbed: run scenarios, replay logs, merge maps, plan, sweep.
+
+    Exit codes: 0 done, 2 bad input, 3 no plan possible, 130 Ctrl-C, 143 SIGTERM."""
+
+
 # --- run / scenarios / view (scenarios) -----------------------------------------------------
 @app.command()
 def run(
@@ -28,24 +171,42 @@ def run(
         None, help="Scenario file or built-in name (default: office_3qcars)."
     ),
     out: Path = typer.Option(None, "--out", help="Run folder (default: runs/<name>-<time>)."),
-    seed: int = typer.Option(None, "--seed", help="Override the scenario's seed."),
-    duration: float = typer.Option(None, "--duration", help="Override the simulated seconds."),
+    seed: int = typer.Option(None, "--seed", parser=Seed, help=SEED_HELP),
+    duration: float = typer.Option(
+        None,
+        "--duration",
+        parser=Duration,
+        help=f"Override the simulated seconds (0 < S <= {MAX_DURATION:g}).",
+    ),
     no_record: bool = typer.Option(False, "--no-record", help="Do not write recording.rrd."),
 ) -> None:
-    """Run a scenario headless and write its run folder."""
+    """Run a scenario headless and write its run folder; its path is printed on stdout.
+
+    SIGTERM (kill) stops a run like Ctrl-C: the folder is written, exit 143 (130 for Ctrl-C)."""
     from scenarios.progress import print_summary, progress_bar
     from scenarios.runner import Runner
     from scenarios.schema import load_scenario
 
-    spec, path = load_scenario(scenario, seed=seed, duration=duration)
-    out = out or Path("runs") / f"{spec.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    runner = Runner(spec, out, path.parent, record=not no_record)
+    with reported():
+        spec, path = load_scenario(scenario, seed=seed, duration=duration)
+        out = out or Path("runs") / f"{spec.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+        with new_out_dir(out):
+            runner = Runner(spec, out, path.parent, record=not no_record)
     try:
-        with progress_bar(spec.name) as update:
+        with progress_bar(spec.name, float(spec.duration)) as update:
             result = runner.run(update)
-    except KeyboardInterrupt:
-        fail(f"interrupted: the partial run is in {out} (metrics.json has interrupted: true)", 130)
+    except KeyboardInterrupt as e:
+        code = exit_code_of(e)
+        how = "SIGTERM" if code == 143 else "Ctrl-C" if code == 130 else f"signal {code - 128}"
+        typer.echo(
+            f"error: interrupted by {how}: the partial run is in {out} "
+            "(metrics.json has interrupted: true)",
+            err=True,
+        )
+        typer.echo(str(out))
+        raise typer.Exit(code) from None
     print_summary(result)
+    typer.echo(str(out))
 
 
 @app.command("scenarios")
@@ -53,40 +214,240 @@ def list_scenarios() -> None:
     """List the built-in scenarios."""
     from scenarios.progress import print_scenarios
 
-    print_scenarios()
+    with reported():
+        print_scenarios()
+
+
+def has_display(environ=None, platform: str | None = None) -> bool:
+    """Whether a native window can open: on Linux (and other X11/Wayland systems) DISPLAY or
+    WAYLAND_DISPLAY must be set; macOS and Windows always have a display."""
+    environ = os.environ if environ is None else environ
+    platform = sys.platform if platform is None else platform
+    if platform.startswith(("darwin", "win", "cygwin")):
+        return True
+    return bool(environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))
+
+
+def rerun_command(
+    rrd: Path,
+    *,
+    web: bool = False,
+    bind: str = "127.0.0.1",
+    port: int | None = None,
+    grpc_port: int | None = None,
+) -> list[str]:
+    """The command line of rerun 0.41's viewer on ``rrd``. Native: the viewer's own gRPC server
+    listens on ``bind`` (``port``, rerun's default 9876). ``web``: rerun serves its web viewer
+    over HTTP on ``bind``:``port`` and the recording over gRPC on ``bind``:``grpc_port``, and
+    opens no browser (``--serve-web``, not ``--web-viewer``), so it works headless."""
+    cmd = [sys.executable, "-m", "rerun", "--bind", bind]
+    if web:
+        cmd += ["--serve-web", "--web-viewer-port", str(port if port is not None else 9090)]
+        if grpc_port is not None:
+            cmd += ["--port", str(grpc_port)]
+    elif port is not None:
+        cmd += ["--port", str(port)]
+    return [*cmd, str(rrd)]
+
+
+def web_viewer_url(host: str, port: int, grpc_port: int) -> str:
+    """The address to open in a browser for a web viewer served by ``rerun_command(web=True)``."""
+    if host in ("0.0.0.0", "::", ""):
+        host = "127.0.0.1"
+    url_host = f"[{host}]" if ":" in host else host
+    proxy = f"rerun+http://{url_host}:{grpc_port}/proxy"
+    return f"http://{url_host}:{port}/?url={quote(proxy, safe='')}"
+
+
+def _free_port(bind: str) -> int:
+    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.bind((bind, 0))
+        return s.getsockname()[1]
+
+
+def _port_free(bind: str, port: int) -> bool:
+    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((bind, port))
+        except OSError:
+            return False
+    return True
+
+
+def _listening(host: str, port: int) -> bool:
+    if host in ("0.0.0.0", "::"):
+        host = "127.0.0.1" if host == "0.0.0.0" else "::1"
+    try:
+        with socket.create_connection((host, port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+def _start(cmd: list[str], **kwargs) -> subprocess.Popen:
+    """Start a viewer in its own process group: ``python -m rerun`` runs the rerun binary as
+    a child, and stopping only the wrapper would leave the binary serving."""
+    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, start_new_session=True, **kwargs)
+
+
+def _stop(proc: subprocess.Popen, wait: float = 5.0) -> None:
+    """Stop a viewer started by ``_start`` and everything it started: SIGTERM to its process
+    group, SIGKILL if it is still there after ``wait`` seconds."""
+    if os.name != "posix":  # pragma: no cover
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=wait)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        return
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            return
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline:
+            proc.poll()  # reap the wrapper
+            try:
+                os.killpg(proc.pid, 0)
+            except (ProcessLookupError, PermissionError):
+                return  # the whole group is gone
+            time.sleep(0.05)
+
+
+def _check_bind(bind: str) -> str:
+    try:
+        ipaddress.ip_address(bind)
+    except ValueError:
+        raise typer.BadParameter(
+            f"give an IP address such as 127.0.0.1 (this machine only) or 0.0.0.0 (every "
+            f"interface), got {bind!r}",
+            param_hint="'--bind'",
+        ) from None
+    return bind
 
 
 @app.command()
 def view(
     run_dir: Path = typer.Argument(..., help="A run folder written by 'fleetslam run'."),
+    web: bool = typer.Option(
+        False, "--web", help="Serve rerun's web viewer (works without a display); open its URL."
+    ),
+    bind: str = typer.Option(
+        "127.0.0.1", "--bind", callback=_check_bind, help="Address the viewer's servers listen on."
+    ),
+    port: int = typer.Option(
+        None,
+        "--port",
+        parser=integer("--port", 0, 65535),
+        help="Port: the web viewer's HTTP port with --web (default 9090, 0: any free port); "
+        "else the native viewer's gRPC port (rerun's default 9876).",
+    ),
 ) -> None:
-    """Open the rerun viewer on a run's recording."""
+    """Open a run's recording in the rerun viewer (native window, or --web in a browser)."""
     rrd = run_dir / "recording.rrd" if run_dir.is_dir() else run_dir
     if not rrd.is_file():
         fail(f"no recording at {rrd}: give a run folder written without --no-record")
-    sys.exit(subprocess.call([sys.executable, "-m", "rerun", str(rrd)]))
+    if web:
+        raise typer.Exit(serve_web_viewer(rrd, bind, 9090 if port is None else port))
+    if not has_display():
+        fail(
+            f"no display (DISPLAY and WAYLAND_DISPLAY are unset): run 'fleetslam view {run_dir} "
+            f"--web' and open the printed address, or copy {rrd} to a machine with a display "
+            f"and run 'rerun {rrd.name}' there"
+        )
+    proc = _start(rerun_command(rrd, bind=bind, port=port))
+    try:
+        code = proc.wait()
+    except KeyboardInterrupt as e:
+        _stop(proc)
+        raise typer.Exit(exit_code_of(e)) from None
+    finally:
+        _stop(proc)
+    if code != 0:
+        fail(
+            f"the rerun viewer exited with code {code}; without a working display use "
+            f"'fleetslam view {run_dir} --web'",
+            1,
+        )
+
+
+def serve_web_viewer(rrd: Path, bind: str, port: int, timeout: float = 60.0) -> int:
+    """Serve ``rrd`` with rerun's web viewer on ``bind``:``port`` (0: a free port) until
+    interrupted; prints the address to open on stdout. Returns the exit code."""
+    port = port or _free_port(bind)
+    if not _port_free(bind, port):
+        fail(f"port {port} on {bind} is in use: give another with --port (0: any free port)")
+    grpc_port = _free_port(bind)
+    env = {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")}
+    cmd = rerun_command(rrd, web=True, bind=bind, port=port, grpc_port=grpc_port)
+    proc = _start(cmd, env=env)
+    try:
+        start = time.monotonic()
+        while not _listening(bind, port):
+            if proc.poll() is not None:
+                fail(f"rerun's web viewer exited with code {proc.returncode} before serving")
+            if time.monotonic() - start > timeout:
+                _stop(proc)
+                fail(f"rerun's web viewer did not start serving on {bind}:{port} in {timeout} s")
+            time.sleep(0.1)
+        typer.echo(
+            f"serving {rrd} on {bind}, port {port}; open this address (Ctrl-C to stop):", err=True
+        )
+        typer.echo(web_viewer_url(bind, port, grpc_port))
+        code = proc.wait()
+        return 0 if code in (0, -2, 130) else 1
+    except KeyboardInterrupt as e:
+        _stop(proc)
+        typer.echo("stopped the web viewer", err=True)
+        return exit_code_of(e)
+    finally:
+        _stop(proc)
 
 
 # --- replay / dataset (slam) ----------------------------------------------------------------
 @app.command()
 def replay(
     log: Path = typer.Argument(..., help="CARMEN log (.log/.gz), intel_gfs .json or exp2 .dat."),
-    r: float = typer.Option(20.0, "--r", help="Grid resolution, cells per metre."),
-    T: float = typer.Option(2.5, "--T", help="Scan rate, scans per second (high: use all)."),
+    r: float = typer.Option(
+        20.0,
+        "--r",
+        parser=number("--r", 0, MAX_R, lo_open=True, unit=" cells/m"),
+        help=f"Grid resolution, cells per metre (0 < r <= {MAX_R:g}).",
+    ),
+    T: float = typer.Option(
+        2.5,
+        "--T",
+        parser=number("--T", 0, 1000, lo_open=True, unit=" Hz"),
+        help="Scan rate, scans per second (0 < T <= 1000; high: use all).",
+    ),
     relations: Path = typer.Option(None, "--relations", help="Kuemmerle relations file."),
     out: Path = typer.Option(..., "--out", help="Output folder."),
     backend: str = typer.Option("graph", "--backend", help="'graph' (loop closure) or 'none'."),
-    max_range: float = typer.Option(40.0, "--max-range", help="Use returns up to this, m."),
+    max_range: float = typer.Option(
+        40.0,
+        "--max-range",
+        parser=number("--max-range", 0, 1000, lo_open=True, unit=" m"),
+        help="Use returns up to this, m (0 < m <= 1000).",
+    ),
 ) -> None:
     """Run the grid SLAM on a real laser log: trajectory.tum, map.yaml/pgm, metrics.json."""
+    from scenarios.progress import replay_progress
     from slam.replay import replay_log
 
-    try:
-        res = replay_log(
-            log, r=r, T=T, relations=relations, out_dir=out, backend=backend, max_range=max_range
-        )
-    except FleetslamError as e:
-        fail(str(e), e.exit_code)
+    if backend not in ("graph", "none"):
+        fail(f"--backend is 'graph' or 'none', got {backend!r}")
+    with reported():
+        prepare_out_dir(out)
+        kwargs = dict(relations=relations, out_dir=out, backend=backend, max_range=max_range)
+        with replay_progress(log.name) as update:
+            # slam.replay_log reports (scans done, scans in the log) where it supports it
+            if "progress" in inspect.signature(replay_log).parameters:
+                kwargs["progress"] = update
+            res = replay_log(log, r=r, T=T, **kwargs)
     m = res.metrics
     typer.echo(
         f"scans used {m['scans_used']}, map {m['map_shape'][0]} x {m['map_shape'][1]}, "
@@ -106,43 +467,51 @@ dataset_app = typer.Typer(no_args_is_help=True, help="Build map data sets from a
 app.add_typer(dataset_app, name="dataset")
 
 
-def _numbers(text: str | None, what: str) -> list[float] | None:
-    if text is None:
-        return None
-    try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        fail(f"{what} is a comma-separated list of numbers, e.g. 8,14,20; got {text!r}")
-
-
 @dataset_app.command("heterogeneous")
 def dataset_heterogeneous(
     scenario: str = typer.Argument(..., help="Scenario file or built-in name."),
     out: Path = typer.Option(..., "--out", help="Output folder."),
-    r: str = typer.Option(None, "--r", help="Resolutions, cells/m (default 8,10,...,20)."),
-    T: str = typer.Option(None, "--T", help="Scan rates, Hz (default 2.5,2,1.66,1.25)."),
-    duration: float = typer.Option(None, "--duration", help="Override the simulated seconds."),
-    seed: int = typer.Option(None, "--seed", help="Override the scenario's seed."),
+    r: str = typer.Option(
+        None, "--r", help=f"Resolutions, cells/m, each 0 < r <= {MAX_R:g} (default 8,10,...,20)."
+    ),
+    T: str = typer.Option(
+        None, "--T", help="Scan rates, Hz, each 0 < T <= 100 (default 2.5,2,1.66,1.25)."
+    ),
+    duration: float = typer.Option(
+        None,
+        "--duration",
+        parser=Duration,
+        help=f"Override the simulated seconds (0 < S <= {MAX_DURATION:g}).",
+    ),
+    seed: int = typer.Option(None, "--seed", parser=Seed, help=SEED_HELP),
     robot: list[str] = typer.Option(None, "--robot", help="Only this car (repeatable)."),
-    workers: int = typer.Option(1, "--workers", help="Processes for the SLAM runs."),
+    workers: int = typer.Option(
+        1,
+        "--workers",
+        parser=integer("--workers", 1, MAX_WORKERS),
+        help="Processes for the SLAM runs.",
+    ),
 ) -> None:
     """Drive a scenario once at 10 Hz and build the maps M{r,T} with a table of Ns, m x n, Ct,
     ATE (the cooperative SLAM paper's Table I)."""
     from scenarios.dataset import RS, TS, build_heterogeneous_dataset
+    from scenarios.progress import dataset_progress
 
-    try:
-        res = build_heterogeneous_dataset(
-            scenario,
-            out,
-            rs=_numbers(r, "--r") or RS,
-            Ts=_numbers(T, "--T") or TS,
-            robots=robot or None,
-            workers=workers,
-            duration=duration,
-            seed=seed,
-        )
-    except FleetslamError as e:
-        fail(str(e), e.exit_code)
+    rs = _numbers(r, "--r", 0, MAX_R) or RS
+    Ts = _numbers(T, "--T", 0, 100) or TS
+    with reported():
+        with new_out_dir(out), dataset_progress() as update:
+            res = build_heterogeneous_dataset(
+                scenario,
+                out,
+                rs=rs,
+                Ts=Ts,
+                robots=robot or None,
+                workers=workers,
+                duration=duration,
+                seed=seed,
+                progress=update,
+            )
     typer.echo(res.markdown_path.read_text())
     typer.echo(f"{len(res.rows)} maps, {len(res.failures)} failed; wrote {out}")
 
@@ -160,29 +529,33 @@ def merge_command(
     estimator: str = typer.Option("msac", help="robust estimator: msac or ransac"),
     model: str = typer.Option("rigid", help="rigid (scale from the YAMLs) or similarity"),
     resolution: float = typer.Option(
-        None, help="global map resolution in metres per cell (map_server); default: finest input"
+        None,
+        parser=number("--resolution", 0.001, 10.0, unit=" m per cell"),
+        help="global map resolution in metres per cell (map_server, 0.001..10); "
+        "default: finest input",
     ),
     topology: str = typer.Option("auto", help="star, graph, or auto (graph for 3+ maps)"),
-    seed: int = typer.Option(0, help="random seed of the robust estimation"),
+    seed: int = typer.Option(
+        0, parser=integer("--seed", 0, MAX_SEED), help="random seed of the robust estimation"
+    ),
 ) -> None:
     """Merge occupancy maps into the first map's frame; writes the fused map and merge.json."""
     from merge.pipeline import merge_files
 
-    try:
-        result = merge_files(
-            maps,
-            out,
-            seed=seed,
-            method=method,
-            detector=detector,
-            descriptor=descriptor,
-            estimator=estimator,
-            model=model,
-            resolution=resolution,
-            topology=topology,
-        )
-    except FleetslamError as e:
-        fail(str(e), e.exit_code)
+    with reported():
+        with new_out_dir(Path(out)):
+            result = merge_files(
+                maps,
+                out,
+                seed=seed,
+                method=method,
+                detector=detector,
+                descriptor=descriptor,
+                estimator=estimator,
+                model=model,
+                resolution=resolution,
+                topology=topology,
+            )
     merged = ", ".join(result.merged)
     typer.echo(f"merged {len(result.merged)}/{len(result.maps)} maps ({merged}) into {out}")
     for m in result.maps:
@@ -201,10 +574,27 @@ def plan(
     out: Path = typer.Option(..., "--out", help="Path JSON to write."),
     planner: str = typer.Option("rrt", "--planner", help="rrt, rrtconnect or rrtstar."),
     space: str = typer.Option("r2", "--space", help="r2, se2, reeds-shepp or dubins."),
-    radius: float = typer.Option(0.25, "--radius", help="Robot radius (m)."),
-    margin: float = typer.Option(0.05, "--margin", help="Extra clearance beyond the radius (m)."),
-    time_limit: float = typer.Option(1.0, "--time", help="Planning time limit (s)."),
-    seed: int = typer.Option(0, "--seed", help="OMPL random seed."),
+    radius: float = typer.Option(
+        0.25,
+        "--radius",
+        parser=number("--radius", 0, 10, lo_open=True, unit=" m"),
+        help="Robot radius (m, 0 < R <= 10).",
+    ),
+    margin: float = typer.Option(
+        0.05,
+        "--margin",
+        parser=number("--margin", 0, 10, unit=" m"),
+        help="Extra clearance beyond the radius (m, 0..10).",
+    ),
+    time_limit: float = typer.Option(
+        1.0,
+        "--time",
+        parser=number("--time", 0, 3600, lo_open=True, unit=" s"),
+        help="Planning time limit (s, 0 < S <= 3600).",
+    ),
+    seed: int = typer.Option(
+        0, "--seed", parser=integer("--seed", 0, MAX_SEED), help="OMPL random seed."
+    ),
     allow_unknown: bool = typer.Option(
         False, "--allow-unknown", help="Plan through unknown cells."
     ),
@@ -212,12 +602,16 @@ def plan(
     """Plan a collision-free path on a map with OMPL; exit 3 if none can be found."""
     from planning.plan import parse_pose, plan_file
 
-    try:
+    with reported():
+        if out.is_dir():
+            raise FleetslamError(f"--out {out} is a folder: give the path of a JSON file")
+        start_pose, goal_pose = parse_pose(start, "start"), parse_pose(goal, "goal")
+        prepare_out_dir(out.parent, "--out's folder")
         result = plan_file(
             map_yaml,
             out,
-            parse_pose(start, "start"),
-            parse_pose(goal, "goal"),
+            start_pose,
+            goal_pose,
             planner=planner,
             space=space,
             radius=radius,
@@ -226,8 +620,6 @@ def plan(
             seed=seed,
             allow_unknown=allow_unknown,
         )
-    except FleetslamError as e:
-        fail(str(e), e.exit_code)
     typer.echo(
         f"{result.planner}/{result.space}: {result.length_m:.2f} m, clearance "
         f"{result.min_clearance_m:.2f} m, {result.seconds:.2f} s -> {out}"
@@ -239,8 +631,18 @@ def plan(
 def sweep(
     experiment: str = typer.Argument(..., help="Experiment name (see the list in --help)."),
     out: Path = typer.Option(..., "--out", help="Sweep folder (case results and reports)."),
-    runs: int = typer.Option(None, "--runs", help="Monte Carlo runs (default: the experiment's)."),
-    workers: int = typer.Option(2, "--workers", help="Local worker processes (1: in-process)."),
+    runs: int = typer.Option(
+        None,
+        "--runs",
+        parser=integer("--runs", 1, 100_000),
+        help="Monte Carlo runs (default: the experiment's).",
+    ),
+    workers: int = typer.Option(
+        2,
+        "--workers",
+        parser=integer("--workers", 1, MAX_WORKERS),
+        help="Local worker processes (1: in-process).",
+    ),
     scheduler: str = typer.Option(
         None, "--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: local)."
     ),
@@ -252,21 +654,74 @@ def sweep(
     from scenarios.sweep import run_sweep
 
     try:
-        res = run_sweep(experiment, out, runs, workers, scheduler, quick)
-    except FleetslamError as e:
-        fail(str(e), e.exit_code)
-    except KeyboardInterrupt:
-        fail(f"interrupted: finished cases are kept in {out / 'cases'}; rerun to resume", 130)
+        with reported():
+            prepare_out_dir(out)
+            res = run_sweep(experiment, out, runs, workers, scheduler, quick)
+    except KeyboardInterrupt as e:
+        fail(
+            f"interrupted: finished cases are kept in {out / 'cases'}; rerun to resume",
+            exit_code_of(e),
+        )
     typer.echo(
         f"{res.experiment}: {len(res.cases)} cases ({res.computed} computed, {res.reused} "
         f"reused, {len(res.errors)} raised); report {out / res.experiment / 'report.md'}"
     )
 
 
+# --- the entry point ------------------------------------------------------------------------
+def _one_line(text: str) -> str:
+    return " ".join(line.strip() for line in str(text).splitlines() if line.strip())
+
+
+def _usage_error(e: UsageError) -> str:
+    """click's boxed usage error as one line, with where to find help."""
+    message = _one_line(e.format_message())
+    ctx = getattr(e, "ctx", None)
+    path = ctx.command_path if ctx is not None else "fleetslam"
+    return f"{message} (see '{path} --help')"
+
+
+def cli(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv`` (default: sys.argv[1:]) and return its exit code; every
+    error is one line ``error: ...`` on stderr. SIGTERM is handled like Ctrl-C."""
+    command = typer.main.get_command(app)
+    args = sys.argv[1:] if argv is None else list(argv)
+    with sigterm_as_interrupt():
+        try:
+            with command.make_context("fleetslam", args) as ctx:
+                command.invoke(ctx)
+            return 0
+        except typer.Exit as e:
+            return e.exit_code
+        except NoArgsIsHelpError as e:  # "fleetslam" alone: its help, not an error
+            typer.echo(e.ctx.get_help())
+            return 0
+        except UsageError as e:
+            typer.echo(f"error: {_usage_error(e)}", err=True)
+            return 2
+        except ClickException as e:
+            typer.echo(f"error: {_one_line(e.format_message())}", err=True)
+            return e.exit_code
+        except typer.Abort:
+            typer.echo("error: aborted", err=True)
+            return 1
+        except FleetslamError as e:
+            typer.echo(f"error: {_one_line(str(e))}", err=True)
+            return e.exit_code
+        except KeyboardInterrupt as e:
+            how = "SIGTERM" if exit_code_of(e) == 143 else "Ctrl-C"
+            typer.echo(f"error: interrupted by {how}", err=True)
+            return exit_code_of(e)
+        except BrokenPipeError:  # e.g. 'fleetslam scenarios | head -1'
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            return 1
+
+
 def main() -> None:
-    """Console entry point: run the app, turning FleetslamError into a one-line error."""
-    try:
-        app()
-    except FleetslamError as e:
-        typer.echo(f"error: {e}", err=True)
-        sys.exit(e.exit_code)
+    """Console entry point (``fleetslam``)."""
+    sys.exit(cli())
+
+
+if __name__ == "__main__":
+    main()

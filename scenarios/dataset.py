@@ -20,7 +20,8 @@ from __future__ import annotations
 import csv
 import functools
 import time
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -35,6 +36,7 @@ from slam.errors import FleetslamError
 from slam.evaluation import align_se2, ate_rmse, map_iou, rpe
 from slam.grid_slam import make_grid_slam
 from slam.map_server import write_map
+from slam.output import OutputFolder, prepare_out_dir
 
 RS = (8, 10, 12, 14, 16, 18, 20)  # cells per metre, the paper's Table I
 TS = (2.5, 2.0, 1.66, 1.25)  # Hz, the paper's Table I and Fig. 1
@@ -76,9 +78,10 @@ class Drive:
     logs: dict[str, RobotLog]
 
 
-def drive(scenario: Scenario, base_dir: str | Path = ".", robots=None) -> Drive:
+def drive(scenario: Scenario, base_dir: str | Path = ".", robots=None, progress=None) -> Drive:
     """Step ``scenario`` to its end and store every lidar turn of the cars named in ``robots``
-    (default: all), with odometry and truth. No SLAM, no recording."""
+    (default: all), with odometry and truth. No SLAM, no recording. ``progress(t, duration)``
+    is called before the first step and after every step (simulated seconds)."""
     walls = world_walls(scenario, Path(base_dir))
     names = [r.name for r in scenario.robots]
     wanted = names if robots is None else list(robots)
@@ -87,6 +90,8 @@ def drive(scenario: Scenario, base_dir: str | Path = ".", robots=None) -> Drive:
         raise FleetslamError(f"unknown robot {unknown[0]!r}; the scenario has {', '.join(names)}")
     sim = build_simulation(scenario, walls)
     buf = {n: {"stamps": [], "ranges": [], "odom": [], "truth": [], "angles": None} for n in wanted}
+    progress = progress or (lambda t, duration: None)
+    progress(0.0, float(scenario.duration))
     while sim.t < scenario.duration - 1e-9:
         for frame in sim.step():
             if frame.robot not in buf:
@@ -98,6 +103,7 @@ def drive(scenario: Scenario, base_dir: str | Path = ".", robots=None) -> Drive:
             b["truth"].append(np.asarray(frame.true_pose, float))
             if b["angles"] is None:
                 b["angles"] = frame.scan.angles()
+        progress(min(float(sim.t), float(scenario.duration)), float(scenario.duration))
     specs = {r.name: r for r in scenario.robots}
     logs = {}
     for n in wanted:
@@ -295,10 +301,10 @@ def map_stem(robot: str, r: float, T: float) -> str:
 def _map_job(args):
     log, walls, r, T, out_dir = args
     run, grid = map_log(log, walls, r, T)
-    stem = Path(out_dir) / "maps" / map_stem(log.name, r, T)
-    # not with_suffix: "T2.5" would lose its ".5"
-    write_map(grid, Path(f"{stem}.yaml"))
-    np.save(Path(f"{stem}.npy"), grid.occupancy_matrix())
+    folder, stem = OutputFolder(out_dir), map_stem(log.name, r, T)
+    # f-strings, not with_suffix: "T2.5" would lose its ".5"
+    write_map(grid, folder.path("maps", f"{stem}.yaml"))
+    np.save(folder.path("maps", f"{stem}.npy"), grid.occupancy_matrix())
     return run
 
 
@@ -311,12 +317,16 @@ def build_heterogeneous_dataset(
     workers: int = 1,
     duration: float | None = None,
     seed: int | None = None,
+    progress: Callable[[str, float, float], None] | None = None,
 ) -> DatasetResult:
     """Drive ``scenario`` (built-in name, file or Scenario) once and build M{r,T} for every r in
     ``rs`` (cells/m) and T in ``Ts`` (Hz) for each robot (default: all). Writes into
     ``out_dir``: ``maps/<robot>_r<r>_T<T>.yaml/.pgm`` (map_server, resolution 1/r m) and
     ``.npy`` (M: occupied 1, free 0, unknown -1, row 0 = top), ``drive.npz`` (the stored 10 Hz
-    turns), ``table.csv`` and ``table.md``. ``workers`` > 1 runs the SLAM runs in processes."""
+    turns), ``table.csv`` and ``table.md``. ``workers`` > 1 runs the SLAM runs in processes.
+    ``progress(stage, done, total)`` reports the drive (stage ``"drive"``, simulated seconds)
+    and then the maps (stage ``"maps"``, maps finished of all). Raises FleetslamError before
+    anything runs if ``out_dir`` is a file or cannot be created."""
     rs, Ts = [float(r) for r in rs], [float(t) for t in Ts]
     if not rs or not Ts or min(rs) <= 0 or min(Ts) <= 0:
         raise FleetslamError("give at least one r > 0 (cells/m) and one T > 0 (Hz)")
@@ -333,11 +343,12 @@ def build_heterogeneous_dataset(
         base = path.parent
     if robots is not None and not robots:
         robots = None
-    out = Path(out_dir)
-    (out / "maps").mkdir(parents=True, exist_ok=True)
-    recorded = drive(spec, base, robots)
+    out = prepare_out_dir(out_dir)
+    folder = OutputFolder(out)
+    report = progress or (lambda stage, done, total: None)
+    recorded = drive(spec, base, robots, lambda t, d: report("drive", t, d))
     np.savez_compressed(
-        out / "drive.npz",
+        folder.path("drive.npz"),
         **{
             f"{n}_{k}": getattr(log, k)
             for n, log in recorded.logs.items()
@@ -350,14 +361,23 @@ def build_heterogeneous_dataset(
         for r in rs
         for T in Ts
     ]
+    report("maps", 0, len(jobs))
     if workers == 1:
-        rows = [_map_job(j) for j in jobs]
+        rows = []
+        for job in jobs:
+            rows.append(_map_job(job))
+            report("maps", len(rows), len(jobs))
     else:
         with ProcessPoolExecutor(workers) as pool:
-            rows = list(pool.map(_map_job, jobs))
-    csv_path, md_path = out / "table.csv", out / "table.md"
+            futures = [pool.submit(_map_job, job) for job in jobs]
+            for done, _ in enumerate(as_completed(futures), 1):
+                report("maps", done, len(jobs))
+            rows = [f.result() for f in futures]  # in job order
+    csv_path, md_path = folder.path("table.csv"), folder.path("table.md")
     write_csv(rows, csv_path)
-    md_path.write_text(dataset_markdown(rows, spec.name, spec.seed, float(spec.duration)))
+    folder.write_text(
+        dataset_markdown(rows, spec.name, spec.seed, float(spec.duration)), "table.md"
+    )
     return DatasetResult(out, rows, csv_path, md_path)
 
 

@@ -3,10 +3,19 @@
 from __future__ import annotations
 
 import sys
+import time
 from contextlib import contextmanager
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    SpinnerColumn,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 
 from scenarios.schema import builtin_scenarios, load_scenario
@@ -14,24 +23,105 @@ from scenarios.schema import builtin_scenarios, load_scenario
 console = Console(stderr=True, width=None if sys.stderr.isatty() else 110)
 
 
+COMPILING = "compiling numba kernels (first run only)..."
+
+
 @contextmanager
-def progress_bar(name: str):
-    """A rich progress bar over simulated time; yields ``update(t, duration, rtf)``."""
+def _progress(*columns):
+    """A rich Progress on stderr that leaves its last line, except when the block fails with an
+    error: then it vanishes, so the error stays the only line (an interrupt keeps it)."""
+    with Progress(*columns, console=console, transient=False) as bar:
+        try:
+            yield bar
+        except Exception:
+            bar.live.transient = True
+            bar.live.stop()
+            bar.disable = True  # Progress.stop would print an empty line on a non-terminal
+            raise
+
+
+@contextmanager
+def progress_bar(name: str, duration: float | None = None):
+    """A rich progress bar over simulated time; yields ``update(t, duration, rtf)``. Until the
+    first update arrives (the first step compiles the numba kernels, about 40 s on a fresh
+    install) the bar says so, with a spinner, instead of sitting at 0.0 s."""
     columns = [
+        SpinnerColumn(finished_text=" "),
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         TextColumn("sim {task.completed:6.1f}/{task.total:.0f} s"),
         TextColumn("{task.fields[rtf]:5.1f}x real time"),
         TimeElapsedColumn(),
     ]
-    with Progress(*columns, console=console, transient=False) as bar:
-        task = bar.add_task(name, total=1.0, rtf=0.0)
-        last = [0.0]
+    with _progress(*columns) as bar:
+        task = bar.add_task(f"{name}: {COMPILING}", total=duration or 1.0, rtf=0.0)
+        last = [-1.0]
 
         def update(t: float, duration: float, rtf: float) -> None:
-            if t - last[0] >= 0.5 or t >= duration:  # redraw at most every half simulated second
+            first = last[0] < 0
+            if first or t - last[0] >= 0.5 or t >= duration:  # at most every half sim second
                 last[0] = t
-                bar.update(task, completed=t, total=duration, rtf=rtf)
+                bar.update(task, description=name, completed=t, total=duration, rtf=rtf)
+
+        update.bar, update.task = bar, task  # for tests and callers that add to the display
+        yield update
+
+
+@contextmanager
+def replay_progress(name: str):
+    """A rich progress bar over the scans of a log; yields ``update(done, total)``."""
+    columns = [
+        SpinnerColumn(finished_text=" "),
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("scans"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    ]
+    with _progress(*columns) as bar:
+        task = bar.add_task(f"replay {name}: reading the log", total=None)
+        state = {"started": False, "last": 0.0}
+
+        def update(done: int, total: int) -> None:
+            now = time.monotonic()
+            if not state["started"] or done >= total or now - state["last"] >= 0.1:
+                state["started"], state["last"] = True, now
+                bar.update(task, description=f"replay {name}", completed=done, total=total)
+
+        yield update
+
+
+@contextmanager
+def dataset_progress():
+    """Rich progress bars for ``build_heterogeneous_dataset``: the drive (simulated seconds),
+    then the maps M{r,T} (one per robot, r and T); yields ``update(stage, done, total)`` with
+    stage ``"drive"`` or ``"maps"``."""
+    columns = [
+        SpinnerColumn(finished_text=" "),
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.fields[count]}"),
+        TimeElapsedColumn(),
+    ]
+    with _progress(*columns) as bar:
+        tasks: dict[str, int] = {}
+        last = {"t": 0.0}
+        labels = {"drive": "driving the scenario", "maps": "building the maps M{r,T}"}
+
+        def update(stage: str, done: float, total: float) -> None:
+            if stage not in tasks:
+                for other in tasks.values():  # the previous stage is over
+                    bar.update(other, completed=bar.tasks[other].total)
+                label = f"{labels.get(stage, stage)} ({COMPILING})"
+                tasks[stage] = bar.add_task(label, total=total, count="")
+            now = time.monotonic()
+            if done >= total or now - last["t"] >= 0.1 or done == 0:
+                last["t"] = now
+                count = f"{done:.1f}/{total:g} s" if stage == "drive" else f"{done:g}/{total:g}"
+                if done > 0:
+                    bar.update(tasks[stage], description=labels.get(stage, stage))
+                bar.update(tasks[stage], completed=done, total=total, count=count)
 
         yield update
 
@@ -98,7 +188,6 @@ def print_summary(result) -> None:
             console.print(f"plan for {p['robot']}: not found ({why})")
     for event in m.get("events", []):
         console.print(f"event at {event['at_s']:.1f} s: {event['robot']} {event['kind']}")
-    console.print(f"run folder: {result.out_dir}")
 
 
 def print_scenarios() -> None:
