@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import inspect
 import ipaddress
-import math
 import os
 import signal
 import socket
@@ -27,6 +26,7 @@ import typer
 
 from scenarios.signals import exit_code_of, sigterm_as_interrupt
 from slam.errors import FleetslamError
+from slam.inputs import number as checked_number
 from slam.output import prepare_out_dir
 
 try:  # typer >= 0.20 vendors click as typer._click; older typer uses click itself
@@ -34,10 +34,7 @@ try:  # typer >= 0.20 vendors click as typer._click; older typer uses click itse
 except ImportError:  # pragma: no cover
     from click.exceptions import ClickException, NoArgsIsHelpError, UsageError
 
-try:
-    from scenarios.schema import MAX_DURATION
-except ImportError:  # pragma: no cover - the schema's bound, if it has one
-    MAX_DURATION = 36_000.0
+from scenarios.schema import MAX_DURATION
 
 MAX_SEED = 2**32 - 1
 MAX_R = 100.0  # cells per metre (1 cm cells), as the scenario schema's slam.r
@@ -62,29 +59,18 @@ def reported() -> Iterator[None]:
 
 
 # --- option types: finite numbers in a range, checked before anything runs ------------------
-def _range_text(lo, hi, lo_open: bool, unit: str) -> str:
-    left = f"> {lo:g}" if lo_open else f">= {lo:g}"
-    return f"a finite number {left} and <= {hi:g}{unit}"
-
-
 def number(
     option: str, lo: float, hi: float, *, lo_open: bool = False, unit: str = ""
 ) -> Callable[[str], float]:
-    """A typer ``parser`` for ``option``: a finite float in [lo, hi] (or (lo, hi])."""
+    """A typer ``parser`` for ``option``: a finite float in [lo, hi] (or (lo, hi]), checked by
+    the readers' own ``slam.inputs.number``."""
 
     def parse(text) -> float:
-        if isinstance(text, float):
-            value = text
-        else:
-            try:
-                value = float(text)
-            except (TypeError, ValueError):
-                value = math.nan
-        ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
-        if not ok:
-            want = _range_text(lo, hi, lo_open, unit)
-            raise typer.BadParameter(f"give {want}, got {text!r}", param_hint=f"'{option}'")
-        return value
+        try:
+            return checked_number(text, option, lo, hi, lo_open, unit)
+        except FleetslamError as e:
+            message = str(e).removeprefix(f"{option} ")
+            raise typer.BadParameter(message, param_hint=f"'{option}'") from None
 
     return parse
 
