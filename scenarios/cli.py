@@ -9,7 +9,6 @@ Exit codes: 0 done, 2 bad input (options, files), 3 a well-formed request that c
 
 from __future__ import annotations
 
-import inspect
 import ipaddress
 import os
 import signal
@@ -426,14 +425,9 @@ def replay(
 
     if backend not in ("graph", "none"):
         fail(f"--backend is 'graph' or 'none', got {backend!r}")
-    with reported():
-        prepare_out_dir(out)
-        kwargs = dict(relations=relations, out_dir=out, backend=backend, max_range=max_range)
-        with replay_progress(log.name) as update:
-            # slam.replay_log reports (scans done, scans in the log) where it supports it
-            if "progress" in inspect.signature(replay_log).parameters:
-                kwargs["progress"] = update
-            res = replay_log(log, r=r, T=T, **kwargs)
+    with reported(), new_out_dir(out), replay_progress(log.name) as update:
+        res = replay_log(log, r=r, T=T, relations=relations, out_dir=out, backend=backend,
+                         max_range=max_range, progress=update)  # fmt: skip
     m = res.metrics
     typer.echo(
         f"scans used {m['scans_used']}, map {m['map_shape'][0]} x {m['map_shape'][1]}, "
@@ -589,10 +583,7 @@ def plan(
     from planning.plan import parse_pose, plan_file
 
     with reported():
-        if out.is_dir():
-            raise FleetslamError(f"--out {out} is a folder: give the path of a JSON file")
         start_pose, goal_pose = parse_pose(start, "start"), parse_pose(goal, "goal")
-        prepare_out_dir(out.parent, "--out's folder")
         result = plan_file(
             map_yaml,
             out,

@@ -193,6 +193,12 @@ class MergeStage:
         }
         if truth_raster is not None:
             occupied, origin = truth_raster(g.resolution)
-            metrics["global_map_iou"] = map_iou(g, occupied, g.resolution, (*origin, 0.0),
-                                                self.reference.start_pose, tolerance_cells=1)  # fmt: skip
+            metrics["global_map_iou"] = map_iou(
+                g,
+                occupied,
+                g.resolution,
+                (*origin, 0.0),
+                self.reference.start_pose,
+                tolerance_cells=1,
+            )
         return metrics

@@ -6,8 +6,6 @@ per cell and ``origin`` the pose of the lower-left pixel.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import cv2
@@ -178,7 +176,7 @@ def write_map(grid: OccupancyMap, yaml_path: str | Path) -> Path:
     ok, data = cv2.imencode(".pgm", img)
     if not ok:
         raise FleetslamError(f"cannot encode the map image {pgm}")
-    _write_bytes_atomic(pgm, data.tobytes())
+    write_atomic(pgm, data.tobytes())
     meta = {
         "image": pgm.name,
         "mode": "trinary",
@@ -190,16 +188,3 @@ def write_map(grid: OccupancyMap, yaml_path: str | Path) -> Path:
     }
     write_atomic(path, yaml.safe_dump(meta, sort_keys=False))
     return path
-
-
-def _write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` through a temporary file in the same folder and a rename (as
-    slam.output.write_atomic does for text)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

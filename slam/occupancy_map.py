@@ -26,7 +26,8 @@ def check_grid_size(rows: float, cols: float, what: str) -> None:
     if not (rows <= MAX_CELLS_PER_SIDE and cols <= MAX_CELLS_PER_SIDE):
         raise FleetslamError(
             f"{what}: a grid of {rows:.0f} x {cols:.0f} cells exceeds the limit of "
-            f"{MAX_CELLS_PER_SIDE} x {MAX_CELLS_PER_SIDE}; use a coarser resolution or a smaller map"
+            f"{MAX_CELLS_PER_SIDE} x {MAX_CELLS_PER_SIDE}; use a coarser resolution or a "
+            "smaller map"
         )
 
 

@@ -7,19 +7,18 @@ from pathlib import Path
 import numpy as np
 
 from slam.errors import FleetslamError
+from slam.output import write_atomic
 
 
 def write_tum(path: str | Path, stamps, poses) -> Path:
     """Write stamps (N,) in seconds and SE2 poses (N, 3) as TUM lines, full precision."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     poses = np.asarray(poses, float).reshape(-1, 3)
-    with path.open("w") as f:
-        for t, (x, y, th) in zip(stamps, poses.tolist(), strict=True):
-            t = t if isinstance(t, str) else repr(float(t))
-            qz, qw = np.sin(th / 2).item(), np.cos(th / 2).item()
-            f.write(f"{t} {x!r} {y!r} 0.0 0.0 0.0 {qz!r} {qw!r}\n")
-    return path
+    lines = []
+    for t, (x, y, th) in zip(stamps, poses.tolist(), strict=True):
+        t = t if isinstance(t, str) else repr(float(t))
+        qz, qw = np.sin(th / 2).item(), np.cos(th / 2).item()
+        lines.append(f"{t} {x!r} {y!r} 0.0 0.0 0.0 {qz!r} {qw!r}\n")
+    return write_atomic(Path(path), "".join(lines))
 
 
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

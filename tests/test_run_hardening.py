@@ -206,3 +206,21 @@ def test_a_signal_stops_the_loop_at_the_next_check_and_a_second_at_once():
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(0.05)
     assert signal.getsignal(signal.SIGTERM) is not stop._note  # handlers restored
+
+
+def test_atomic_writes_never_replace_a_device_or_pipe_and_keep_the_umask(tmp_path):
+    from slam.output import write_atomic
+
+    pipe = tmp_path / "pipe"
+    os.mkfifo(pipe)
+    with pytest.raises(FleetslamError, match="not a regular file"):
+        write_atomic(pipe, "x")
+    assert pipe.is_fifo()
+    old = os.umask(0o022)
+    try:
+        path = write_atomic(tmp_path / "f.txt", "x")
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o644
+    with pytest.raises(FleetslamError, match="cannot write"):
+        write_atomic(Path("/proc/fleetslam-test/x"), "x")

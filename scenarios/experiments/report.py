@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slam.output import OutputFolder
+from slam.output import OutputFolder, write_atomic
 
 
 def pyplot():
@@ -43,10 +43,10 @@ def write_csv(rows: list[dict], out_dir: Path, name: str) -> Path:
 def save_figure(fig, out_dir: Path, name: str, dpi: int = 90) -> Path:
     """Lay out ``fig``, save it as the PNG ``out_dir/name`` and close it; returns the path."""
     fig.tight_layout()
-    png = OutputFolder(out_dir).path(name)
-    fig.savefig(png, dpi=dpi)
+    image = io.BytesIO()
+    fig.savefig(image, format="png", dpi=dpi)
     pyplot().close(fig)
-    return png
+    return write_atomic(OutputFolder(out_dir).path(name), image.getvalue())
 
 
 def md_table(header: list[str], rows: list[list]) -> str:
