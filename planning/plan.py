@@ -283,11 +283,11 @@ def _guess_headings(grid, valid, start, goal, time_limit, seed, reach):
 def _seed_ompl(seed: int) -> None:
     """Seed OMPL's seed generator before any OMPL object exists in this plan. OMPL refuses 0,
     hence +1. Re-seeding between plans does make the next plan deterministic (its planner and
-    samplers draw fresh seeds from the generator); OMPL logs an error about it anyway, which is
-    silenced."""
+    samplers draw fresh seeds from the generator); OMPL logs an error about it anyway. OMPL's
+    log stays off: its warnings and errors (an invalid start, no solution) reach the user as
+    our own one-line reasons, not as raw C++ log lines on the terminal."""
     ou.setLogLevel(ou.LOG_NONE)
     ou.RNG.setSeed(int(seed) + 1)
-    ou.setLogLevel(ou.LOG_WARN)
 
 
 def _validity_checker(grid: OccupancyMap, valid: np.ndarray, has_yaw: bool):
