@@ -11,33 +11,35 @@ from __future__ import annotations
 
 import ipaddress
 import os
-import signal
-import socket
-import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from urllib.parse import quote
 
 import typer
 
+from scenarios.cli_options import (
+    MAX_DURATION,
+    MAX_R,
+    MAX_SEED,
+    MAX_WORKERS,
+    SEED_HELP,
+    Duration,
+    Seed,
+    integer,
+    number,
+    numbers,
+)
 from scenarios.signals import exit_code_of, sigterm_as_interrupt
 from slam.errors import FleetslamError
-from slam.inputs import number as checked_number
-from slam.output import prepare_out_dir
+from slam.output import new_out_dir, prepare_out_dir
 
 try:  # typer >= 0.20 vendors click as typer._click; older typer uses click itself
     from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError
 except ImportError:  # pragma: no cover
     from click.exceptions import ClickException, NoArgsIsHelpError, UsageError
 
-from scenarios.schema import MAX_DURATION
-
-MAX_SEED = 2**32 - 1
-MAX_R = 100.0  # cells per metre (1 cm cells), as the scenario schema's slam.r
-MAX_WORKERS = 256
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False)
 
@@ -55,76 +57,6 @@ def reported() -> Iterator[None]:
         yield
     except FleetslamError as e:
         fail(str(e), e.exit_code)
-
-
-# --- option types: finite numbers in a range, checked before anything runs ------------------
-def number(
-    option: str, lo: float, hi: float, *, lo_open: bool = False, unit: str = ""
-) -> Callable[[str], float]:
-    """A typer ``parser`` for ``option``: a finite float in [lo, hi] (or (lo, hi]), checked by
-    the readers' own ``slam.inputs.number``."""
-
-    def parse(text) -> float:
-        try:
-            return checked_number(text, option, lo, hi, lo_open, unit)
-        except FleetslamError as e:
-            message = str(e).removeprefix(f"{option} ")
-            raise typer.BadParameter(message, param_hint=f"'{option}'") from None
-
-    return parse
-
-
-def integer(option: str, lo: int, hi: int) -> Callable[[str], int]:
-    """A typer ``parser`` for ``option``: an integer in [lo, hi]."""
-
-    def parse(text) -> int:
-        try:
-            value = int(str(text).strip())
-        except ValueError:
-            value = None
-        if value is None or not lo <= value <= hi:
-            raise typer.BadParameter(
-                f"give an integer from {lo} to {hi}, got {text!r}", param_hint=f"'{option}'"
-            )
-        return value
-
-    return parse
-
-
-def _numbers(text: str | None, option: str, lo: float, hi: float) -> list[float] | None:
-    """A comma-separated list of finite numbers in (lo, hi], or None."""
-    if text is None:
-        return None
-    parse = number(option, lo, hi, lo_open=True)
-    values = [parse(v.strip()) for v in text.split(",") if v.strip()]
-    if not values:
-        raise typer.BadParameter(
-            f"give a comma-separated list of numbers, e.g. 8,14,20; got {text!r}",
-            param_hint=f"'{option}'",
-        )
-    return values
-
-
-SEED_HELP = f"Override the scenario's seed (0..{MAX_SEED})."
-Seed = integer("--seed", 0, MAX_SEED)
-Duration = number("--duration", 0, MAX_DURATION, lo_open=True, unit=" s")
-
-
-@contextmanager
-def new_out_dir(path: Path, what: str = "--out") -> Iterator[Path]:
-    """``prepare_out_dir(path)``; if the block then fails with a user error, a folder this
-    call created is removed again when it is still empty (nothing ran)."""
-    existed = path.exists()
-    prepare_out_dir(path, what)
-    try:
-        yield path
-    except FleetslamError:
-        if not existed:
-            try:
-                path.rmdir()
-            except OSError:
-                pass
-        raise
 
 
 def _version(value: bool) -> None:
@@ -203,106 +135,6 @@ def list_scenarios() -> None:
         print_scenarios()
 
 
-def has_display(environ=None, platform: str | None = None) -> bool:
-    """Whether a native window can open: on Linux (and other X11/Wayland systems) DISPLAY or
-    WAYLAND_DISPLAY must be set; macOS and Windows always have a display."""
-    environ = os.environ if environ is None else environ
-    platform = sys.platform if platform is None else platform
-    if platform.startswith(("darwin", "win", "cygwin")):
-        return True
-    return bool(environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))
-
-
-def rerun_command(
-    rrd: Path,
-    *,
-    web: bool = False,
-    bind: str = "127.0.0.1",
-    port: int | None = None,
-    grpc_port: int | None = None,
-) -> list[str]:
-    """The command line of rerun 0.41's viewer on ``rrd``. Native: the viewer's own gRPC server
-    listens on ``bind`` (``port``, rerun's default 9876). ``web``: rerun serves its web viewer
-    over HTTP on ``bind``:``port`` and the recording over gRPC on ``bind``:``grpc_port``, and
-    opens no browser (``--serve-web``, not ``--web-viewer``), so it works headless."""
-    cmd = [sys.executable, "-m", "rerun", "--bind", bind]
-    if web:
-        cmd += ["--serve-web", "--web-viewer-port", str(port if port is not None else 9090)]
-        if grpc_port is not None:
-            cmd += ["--port", str(grpc_port)]
-    elif port is not None:
-        cmd += ["--port", str(port)]
-    return [*cmd, str(rrd)]
-
-
-def web_viewer_url(host: str, port: int, grpc_port: int) -> str:
-    """The address to open in a browser for a web viewer served by ``rerun_command(web=True)``."""
-    if host in ("0.0.0.0", "::", ""):
-        host = "127.0.0.1"
-    url_host = f"[{host}]" if ":" in host else host
-    proxy = f"rerun+http://{url_host}:{grpc_port}/proxy"
-    return f"http://{url_host}:{port}/?url={quote(proxy, safe='')}"
-
-
-def _free_port(bind: str) -> int:
-    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
-    with socket.socket(family, socket.SOCK_STREAM) as s:
-        s.bind((bind, 0))
-        return s.getsockname()[1]
-
-
-def _port_free(bind: str, port: int) -> bool:
-    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
-    with socket.socket(family, socket.SOCK_STREAM) as s:
-        try:
-            s.bind((bind, port))
-        except OSError:
-            return False
-    return True
-
-
-def _listening(host: str, port: int) -> bool:
-    if host in ("0.0.0.0", "::"):
-        host = "127.0.0.1" if host == "0.0.0.0" else "::1"
-    try:
-        with socket.create_connection((host, port), timeout=0.2):
-            return True
-    except OSError:
-        return False
-
-
-def _start(cmd: list[str], **kwargs) -> subprocess.Popen:
-    """Start a viewer in its own process group: ``python -m rerun`` runs the rerun binary as
-    a child, and stopping only the wrapper would leave the binary serving."""
-    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, start_new_session=True, **kwargs)
-
-
-def _stop(proc: subprocess.Popen, wait: float = 5.0) -> None:
-    """Stop a viewer started by ``_start`` and everything it started: SIGTERM to its process
-    group, SIGKILL if it is still there after ``wait`` seconds."""
-    if os.name != "posix":  # pragma: no cover
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=wait)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-        return
-    for sig in (signal.SIGTERM, signal.SIGKILL):
-        try:
-            os.killpg(proc.pid, sig)
-        except (ProcessLookupError, PermissionError):
-            return
-        deadline = time.monotonic() + wait
-        while time.monotonic() < deadline:
-            proc.poll()  # reap the wrapper
-            try:
-                os.killpg(proc.pid, 0)
-            except (ProcessLookupError, PermissionError):
-                return  # the whole group is gone
-            time.sleep(0.05)
-
-
 def _check_bind(bind: str) -> str:
     try:
         ipaddress.ip_address(bind)
@@ -333,64 +165,12 @@ def view(
     ),
 ) -> None:
     """Open a run's recording in the rerun viewer (native window, or --web in a browser)."""
-    rrd = run_dir / "recording.rrd" if run_dir.is_dir() else run_dir
-    if not rrd.is_file():
-        fail(f"no recording at {rrd}: give a run folder written without --no-record")
-    if web:
-        raise typer.Exit(serve_web_viewer(rrd, bind, 9090 if port is None else port))
-    if not has_display():
-        fail(
-            f"no display (DISPLAY and WAYLAND_DISPLAY are unset): run 'fleetslam view {run_dir} "
-            f"--web' and open the printed address, or copy {rrd} to a machine with a display "
-            f"and run 'rerun {rrd.name}' there"
-        )
-    proc = _start(rerun_command(rrd, bind=bind, port=port))
-    try:
-        code = proc.wait()
-    except KeyboardInterrupt as e:
-        _stop(proc)
-        raise typer.Exit(exit_code_of(e)) from None
-    finally:
-        _stop(proc)
-    if code != 0:
-        fail(
-            f"the rerun viewer exited with code {code}; without a working display use "
-            f"'fleetslam view {run_dir} --web'",
-            1,
-        )
+    from scenarios.viewer import serve_web_viewer, view_recording
 
-
-def serve_web_viewer(rrd: Path, bind: str, port: int, timeout: float = 60.0) -> int:
-    """Serve ``rrd`` with rerun's web viewer on ``bind``:``port`` (0: a free port) until
-    interrupted; prints the address to open on stdout. Returns the exit code."""
-    port = port or _free_port(bind)
-    if not _port_free(bind, port):
-        fail(f"port {port} on {bind} is in use: give another with --port (0: any free port)")
-    grpc_port = _free_port(bind)
-    env = {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")}
-    cmd = rerun_command(rrd, web=True, bind=bind, port=port, grpc_port=grpc_port)
-    proc = _start(cmd, env=env)
-    try:
-        start = time.monotonic()
-        while not _listening(bind, port):
-            if proc.poll() is not None:
-                fail(f"rerun's web viewer exited with code {proc.returncode} before serving")
-            if time.monotonic() - start > timeout:
-                _stop(proc)
-                fail(f"rerun's web viewer did not start serving on {bind}:{port} in {timeout} s")
-            time.sleep(0.1)
-        typer.echo(
-            f"serving {rrd} on {bind}, port {port}; open this address (Ctrl-C to stop):", err=True
-        )
-        typer.echo(web_viewer_url(bind, port, grpc_port))
-        code = proc.wait()
-        return 0 if code in (0, -2, 130) else 1
-    except KeyboardInterrupt as e:
-        _stop(proc)
-        typer.echo("stopped the web viewer", err=True)
-        return exit_code_of(e)
-    finally:
-        _stop(proc)
+    with reported():
+        if web:
+            raise typer.Exit(serve_web_viewer(run_dir, bind, 9090 if port is None else port))
+        raise typer.Exit(view_recording(run_dir, bind, port))
 
 
 # --- replay / dataset (slam) ----------------------------------------------------------------
@@ -477,8 +257,8 @@ def dataset_heterogeneous(
     from scenarios.dataset import RS, TS, build_heterogeneous_dataset
     from scenarios.progress import dataset_progress
 
-    rs = _numbers(r, "--r", 0, MAX_R) or RS
-    Ts = _numbers(T, "--T", 0, 100) or TS
+    rs = numbers(r, "--r", 0, MAX_R) or RS
+    Ts = numbers(T, "--T", 0, 100) or TS
     with reported():
         with new_out_dir(out), dataset_progress() as update:
             res = build_heterogeneous_dataset(

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from scenarios.runner import build_simulation, world_walls
 from scenarios.schema import Scenario, load_scenario
+from scenarios.world import build_world
 from sim.floorplans import rasterize
 from slam import se2
 from slam.backend import make_backend
@@ -82,13 +82,12 @@ def drive(scenario: Scenario, base_dir: str | Path = ".", robots=None, progress=
     """Step ``scenario`` to its end and store every lidar turn of the cars named in ``robots``
     (default: all), with odometry and truth. No SLAM, no recording. ``progress(t, duration)``
     is called before the first step and after every step (simulated seconds)."""
-    walls = world_walls(scenario, Path(base_dir))
     names = [r.name for r in scenario.robots]
     wanted = names if robots is None else list(robots)
     unknown = [n for n in wanted if n not in names]
     if unknown:
         raise FleetslamError(f"unknown robot {unknown[0]!r}; the scenario has {', '.join(names)}")
-    sim = build_simulation(scenario, walls)
+    walls, sim = build_world(scenario, Path(base_dir))
     buf = {n: {"stamps": [], "ranges": [], "odom": [], "truth": [], "angles": None} for n in wanted}
     progress = progress or (lambda t, duration: None)
     progress(0.0, float(scenario.duration))

@@ -1,12 +1,12 @@
 """The central merger in a run: every ``merge.every`` simulated seconds it fuses the cars'
-current maps (each at its own r) and scores each placement against the truth.
+current maps (each at its own r). It sees only the maps: scoring its placements against the
+truth is ``scenarios.merge_scoring``'s job.
 
 The merger is a central node: it runs in its own process, beside the simulation and the cars'
 SLAM (two cores work at once). The maps sent at time t are merged while the run goes on, and the
 result is taken at t + every, a fixed latency of one period, so runs stay deterministic.
 
-The global frame is the reference car's map frame (the first car with a map). A car's true
-transform into it is inv(start_ref) * start_car, known only because the world is simulated.
+The global frame is the reference car's map frame (the first car with a map).
 """
 
 from __future__ import annotations
@@ -18,14 +18,11 @@ from multiprocessing.pool import AsyncResult, Pool
 
 import numpy as np
 
-from merge.evaluation import transform_error
 from merge.pipeline import merge_maps
 from merge.relocalization import relocalize
-from merge.result import MergeResult, Similarity2D
+from merge.result import MergeResult
 from scenarios.robot import RobotRun
 from scenarios.schema import MergeSpec
-from slam import se2
-from slam.evaluation import map_iou
 from slam.occupancy_map import OccupancyMap
 
 
@@ -44,12 +41,6 @@ def merge_options(spec: MergeSpec) -> dict:
     )
 
 
-def true_transform(reference: RobotRun, robot: RobotRun) -> Similarity2D:
-    """The true metric transform from ``robot``'s map frame into ``reference``'s."""
-    x, y, theta = se2.relative(reference.start_pose, robot.start_pose)
-    return Similarity2D(float(x), float(y), float(theta), 1.0)
-
-
 def _ignore_interrupts() -> None:
     """In the merger's process: Ctrl-C reaches the whole process group, but only the parent
     acts on it (it terminates this process); SIGTERM keeps its default, a quiet exit."""
@@ -64,14 +55,13 @@ def merge_job(grids: list[OccupancyMap], names: list[str], seed: list[int], opti
 
 @dataclass
 class MergeStage:
-    """Merges the maps the cars sent, in its own process, and keeps the latest result and its
-    scores. ``submit`` starts a merge; ``collect`` takes the one started before."""
+    """Merges the maps the cars sent, in its own process, and keeps the latest result.
+    ``submit`` starts a merge; ``collect`` takes the one started before."""
 
     options: dict
     seed: int
     result: MergeResult | None = None
     reference: RobotRun | None = None
-    scores: dict = field(default_factory=dict)
     inputs: dict = field(default_factory=dict)  # the maps of the latest merge, by car
     relocalizations: dict = field(default_factory=dict)
     merges: int = 0
@@ -113,7 +103,6 @@ class MergeStage:
         self.result, self.reference, self.merges = result, reference, self.merges + 1
         self.inputs = {robot.name: grid for robot, grid in maps}
         self.seconds += sum(p.seconds for p in result.pairs)
-        self.scores = {robot.name: self.score(robot, grid) for robot, grid in maps}
         return result
 
     def close(self) -> None:
@@ -124,81 +113,46 @@ class MergeStage:
             self.pool.join()
             self.pool = None
 
-    def relocalize(self, robot: RobotRun, t: float) -> dict | None:
+    def relocalize(self, robot: RobotRun, t: float):
         """A late joiner's small local map matched against the latest global map gives its
-        pose in the global frame (image-stitching paper 3.3); scored on the truth."""
+        pose in the global frame (image-stitching paper 3.3). Returns the
+        ``merge.relocalization`` result, or None while there is nothing to match."""
         local = robot.map()
         if self.result is None or local is None:
             return None
-        _, estimate, truth = robot.slam_trajectory()  # at the latest used scan, both ways
+        _, estimate = robot.slam.trajectory()  # at the latest used scan
         rng = np.random.default_rng([self.seed, self.merges, len(self.relocalizations)])
         found = relocalize(
             local, self.result.global_map, estimate[-1], rng=rng, names=("global", robot.name)
         )
-        out = {
+        self.relocalizations[robot.name] = {
             "at_s": t,
             "accepted": found.accepted,
             "reason": found.reason,
             "acceptance_index": found.pair.acceptance_index,
+            **({"pose": [float(v) for v in found.pose]} if found.accepted else {}),
         }
-        if found.accepted:
-            to_global = se2.relative(self.reference.start_pose, robot.start_pose)
-            true_pose = se2.compose(to_global, truth[-1])
-            out["position_error_m"] = float(np.hypot(*(found.pose[:2] - true_pose[:2])))
-            out["rotation_error_deg"] = float(
-                np.degrees(abs(se2.wrap_angle(found.pose[2] - true_pose[2])))
-            )
-            out["pose"] = [float(v) for v in found.pose]
-        self.relocalizations[robot.name] = out
-        return out
+        return found
 
     def relocalized(self, name: str) -> bool:
         return self.relocalizations.get(name, {}).get("accepted", False)
 
     def placement(self, name: str):
-        return next(m for m in self.result.maps if m.name == name)
-
-    def score(self, robot: RobotRun, grid) -> dict:
-        """Errors of a car's placement against the truth, and the acceptance index of the
-        accepted pair that placed it."""
-        place = self.placement(robot.name)
-        pairs = [p for p in self.result.pairs if robot.name in (p.a, p.b) and p.accepted]
-        best = max(pairs, key=lambda p: p.confidence, default=None)
-        score = {
-            "merged": place.merged,
-            "reason": place.reason,
-            "acceptance_index": None if best is None else best.acceptance_index,
-        }
-        if place.merged:
-            err = transform_error(place.transform, true_transform(self.reference, robot), grid)
-            score.update(rotation_error_deg=err.rotation_deg, translation_error_m=err.translation_m)
-        return score
-
-    def metrics(self, method: str, truth_raster=None) -> dict:
-        """The ``merge`` entry of metrics.json; ``global_map_iou`` only with ``truth_raster``
-        (as in RobotRun.slam_metrics)."""
+        """The latest result's placement of car ``name`` (None before it took part)."""
         if self.result is None:
-            return {"method": method, "merges": 0, "merged": [], "unmerged": [], "robots": {}}
-        g = self.result.global_map
-        metrics = {
+            return None
+        return next((m for m in self.result.maps if m.name == name), None)
+
+    def metrics(self, method: str) -> dict:
+        """What the merger itself knows for the ``merge`` entry of metrics.json."""
+        if self.result is None:
+            return {"method": method, "merges": 0, "merged": [], "unmerged": []}
+        return {
             "method": method,
             "merges": self.merges,
             "reference": self.result.reference,
             "merged": [m.name for m in self.result.maps if m.merged],
             "unmerged": [m.name for m in self.result.maps if not m.merged],
-            "robots": self.scores,
-            "global_map_shape": list(g.shape),
+            "global_map_shape": list(self.result.global_map.shape),
             "merge_seconds": self.seconds,
-            "relocalization": self.relocalizations,
         }
-        if truth_raster is not None:
-            occupied, origin = truth_raster(g.resolution)
-            metrics["global_map_iou"] = map_iou(
-                g,
-                occupied,
-                g.resolution,
-                (*origin, 0.0),
-                self.reference.start_pose,
-                tolerance_cells=1,
-            )
-        return metrics

@@ -32,6 +32,14 @@ PALETTE = [
     (127, 127, 127),
 ]
 CAR_HALF_SIZE = (0.21, 0.095, 0.05)
+SERIES = (  # the time series of every robot, coloured like the robot
+    "speed",
+    "odom_error_m",
+    "slam_error_m",
+    "acceptance_index",
+    "merge_rotation_error_deg",
+    "merge_translation_error_m",
+)
 
 
 def robot_colour(index: int) -> tuple[int, int, int]:
@@ -227,6 +235,92 @@ class Recording:
     def text(self, entity: str, message: str, level: str = "INFO") -> None:
         """A log line (events: merges accepted or rejected, faults, plan found)."""
         self.rec.log(entity, rr.TextLog(message, level=level))
+
+    # --- the run's records: what the runner logs, by what it is ----------------------------
+    def start(self, walls: np.ndarray) -> None:
+        """What never changes: the walls (N, 4) and each robot's series colours."""
+        self.walls(walls)
+        for name in self.colours:
+            for quantity in SERIES:
+                self.series_style(quantity, name)
+
+    def turn(self, robot: str, true_pose, scan_world: np.ndarray) -> None:
+        """A lidar turn: the car's true pose and its returns (N, 2), world frame."""
+        self.robot_pose(robot, true_pose)
+        self.scan(robot, scan_world)
+
+    def odometry(self, robot: str, pose_world, speed: float, error_m: float) -> None:
+        """A sample of the car's odometry pose (world frame), speed (m/s) and error (m)."""
+        self.robot_pose(robot, pose_world, "odometry")
+        self.scalar("speed", robot, speed)
+        self.scalar("odom_error_m", robot, error_m)
+
+    def estimate(self, robot: str, pose_world, error_m: float) -> None:
+        """The SLAM estimate at a scan SLAM used (world frame) and its error (m)."""
+        self.robot_pose(robot, pose_world, "estimate")
+        self.scalar("slam_error_m", robot, error_m)
+
+    def paths(self, robot: str, truth, odometry, estimate=None) -> None:
+        """The car's paths so far (N, 3) in the world frame: truth, odometry, SLAM estimate."""
+        self.trajectory(robot, truth)
+        self.trajectory(robot, odometry, "odometry_path")
+        if estimate is not None:
+            self.trajectory(robot, estimate, "estimate_path")
+
+    def robot_map(self, robot: str, grid: OccupancyMap, nodes_world, edges: list) -> None:
+        """The car's own map (its frame) and its pose graph placed in the world."""
+        self.grid_map(f"maps/{robot}", grid)
+        self.pose_graph(robot, nodes_world, edges)
+
+    def event(self, robot: str, message: str, level: str = "WARN") -> None:
+        """A fault event of a car (joined, kidnapped, link lost)."""
+        self.text("events", f"{robot}: {message}", level)
+
+    def merge_event(self, message: str, level: str = "INFO") -> None:
+        self.text("merge/events", message, level)
+
+    def merge_result(self, result, inputs: dict, positions: dict, scores: dict) -> None:
+        """A merge: the global map; each merged car's map placed by its transform with its
+        position (``positions``: (2,) in its own map frame), its errors and acceptance index
+        (``scores``, by car); why the others were not merged; the inliers of accepted pairs."""
+        self.grid_map("maps/global", result.global_map)
+        placements = {m.name: m for m in result.maps}
+        for name, place in placements.items():
+            score = scores[name]
+            if score["acceptance_index"] is not None:
+                self.scalar("acceptance_index", name, score["acceptance_index"])
+            if not place.merged:
+                self.merge_event(f"{name} not merged: {place.reason}", "WARN")
+                continue
+            t = place.transform
+            self.grid_map(
+                f"merge/{name}/map", inputs[name], (t.x, t.y, t.theta), t.scale, opacity=0.5
+            )
+            self.points(f"merge/{name}/pose", t.apply(positions[name][None, :2]),
+                        self.colours[name], radius=0.15)  # fmt: skip
+            self.scalar("merge_rotation_error_deg", name, score["rotation_error_deg"])
+            self.scalar("merge_translation_error_m", name, score["translation_error_m"])
+        inliers = [
+            placements[p.a].transform.apply(p.inlier_points_a)
+            for p in result.pairs
+            if p.accepted and placements[p.a].merged
+        ]
+        if inliers:
+            self.points("merge/inliers", np.vstack(inliers), (255, 0, 255), radius=0.06)
+
+    def plan(self, robot: str, plan, path_world, goal_world, inflated: OccupancyMap,
+             reference_start) -> None:  # fmt: skip
+        """A plan found: the path and goal in the world, the path in the global frame, and the
+        inflated global map it was planned on placed in the world by the reference car's
+        start pose."""
+        self.path("plan/path", path_world)
+        self.points("plan/goal", np.asarray(goal_world)[None, :2], (0, 160, 0), radius=0.2)
+        self.path("merge/plan_path", plan.path, radius=0.05)
+        self.grid_map("plan/inflated", inflated, tuple(reference_start), opacity=0.4)
+        self.plan_event(f"{robot}: path of {plan.length_m:.1f} m found")
+
+    def plan_event(self, message: str, level: str = "INFO") -> None:
+        self.text("plan/events", message, level)
 
     def close(self) -> None:
         """Flush everything to the file; safe to call twice."""

@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scenarios.schema import FaultSpec, RobotSpec
+from scenarios.faults import CarFaults
+from scenarios.schema import RobotSpec
 from sim.world import SensorFrame
 from slam import se2
 from slam.backend import make_backend
@@ -43,36 +44,25 @@ class RobotRun:
     stamps: list = field(default_factory=list)
     truth: list = field(default_factory=list)
     odometry: list = field(default_factory=list)
-    join_at: float = 0.0
-    faults: FaultSpec = field(default_factory=FaultSpec)
+    faults: CarFaults = field(default_factory=CarFaults)
     sent: list = field(default_factory=list)  # (t, map) as they reach the merger
-    blind_scans: int = 0
 
-    def joined(self, t: float) -> bool:
-        return t >= self.join_at - 1e-9
-
-    def blind(self, t: float) -> bool:
-        """Inside a lidar dropout burst at time ``t``."""
-        b = self.faults.dropout_bursts
-        return b is not None and t >= b.first and (t - b.first) % b.every < b.duration
-
-    def link_up(self, t: float) -> bool:
-        lost = self.faults.link_lost_at
-        return lost is None or t < lost
+    @classmethod
+    def of(cls, spec: RobotSpec) -> RobotRun:
+        """A car of the scenario at its start pose, with its SLAM and its faults."""
+        start = np.array(spec.start, float)
+        return cls(spec.name, start, make_robot_slam(spec), faults=CarFaults.of(spec))
 
     def observe(self, frame: SensorFrame) -> bool:
         """Buffer a turn and offer it to SLAM; True when SLAM used it. A parked car (before it
         joins) is silent; during a dropout burst its scans have no returns."""
         stamp = frame.scan.stamp + frame.scan.scan_time  # the odometry pose is the turn's end
-        if not self.joined(stamp):
+        if not self.faults.joined(stamp):
             return False
         self.stamps.append(stamp)
         self.truth.append(np.asarray(frame.true_pose, float))
         self.odometry.append(np.asarray(frame.odom_pose, float))
-        ranges = frame.scan.ranges
-        if self.blind(stamp):
-            self.blind_scans += 1
-            ranges = np.full_like(ranges, np.nan)
+        ranges = self.faults.seen_ranges(stamp, frame.scan.ranges)
         if self.slam is None:
             return False
         return self.slam.add_scan(stamp, ranges, frame.scan.angles(), frame.odom_pose)
@@ -80,15 +70,13 @@ class RobotRun:
     def publish(self, t: float) -> None:
         """Send the current map towards the merger (lost when the link is down)."""
         grid = self.map()
-        if grid is not None and self.link_up(t):
+        if grid is not None and self.faults.link_up(t):
             self.sent.append((t, grid))
 
     def received_map(self, t: float) -> OccupancyMap | None:
         """The newest map that has reached the merger by time ``t`` (maps take
         ``faults.map_delay`` s to arrive), or None."""
-        arrived = [
-            grid for sent_at, grid in self.sent if sent_at + self.faults.map_delay <= t + 1e-9
-        ]
+        arrived = [grid for sent_at, grid in self.sent if self.faults.arrived(sent_at, t)]
         # older maps can never be needed again
         self.sent = self.sent[max(len(arrived) - 1, 0) :]
         return arrived[-1] if arrived else None
@@ -123,19 +111,6 @@ class RobotRun:
         index = {s: i for i, s in enumerate(self.stamps)}
         truth = self.truth_local()[[index[s] for s in stamps]] if len(stamps) else est
         return stamps, est, truth
-
-    def fault_metrics(self) -> dict:
-        """What the car's faults did (empty when it had none)."""
-        out = {}
-        if self.join_at > 0:
-            out["joined_at_s"] = self.join_at
-        if self.faults.dropout_bursts is not None:
-            out["blind_scans"] = self.blind_scans
-        if self.faults.link_lost_at is not None:
-            out["link_lost_at_s"] = self.faults.link_lost_at
-        if self.faults.map_delay > 0:
-            out["map_delay_s"] = self.faults.map_delay
-        return out
 
     def slam_metrics(self, truth_raster=None) -> dict:
         """The issue's per-robot SLAM metrics; ``truth_raster(resolution)`` gives the ground-

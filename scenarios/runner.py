@@ -21,20 +21,20 @@ import yaml
 
 from merge.result import Similarity2D
 from planning.clearance import inflated_obstacles
+from scenarios.faults import FaultSchedule
+from scenarios.merge_scoring import MergeScoring
 from scenarios.merging import MergeStage, merge_options
 from scenarios.plan_stage import PlanStage
 from scenarios.recording import NullRecording, Recording
-from scenarios.robot import RobotRun, make_robot_slam
-from scenarios.schema import RobotSpec, Scenario, check_against_world
+from scenarios.robot import RobotRun
+from scenarios.schema import Scenario
 from scenarios.signals import StopRequest
-from sim.drivers import PurePursuit, Teleop
-from sim.floorplans import floorplan_walls, rasterize, walls_bounds, walls_from_occupancy
-from sim.lidar import LidarParams
-from sim.qcar import QCarParams
-from sim.world import SensorFrame, Simulation
+from scenarios.world import build_world
+from sim.drivers import PurePursuit
+from sim.floorplans import rasterize
+from sim.world import SensorFrame
 from slam import se2
-from slam.errors import FleetslamError
-from slam.map_server import read_world_map, write_map
+from slam.map_server import write_map
 from slam.occupancy_map import OccupancyMap
 from slam.output import OutputFolder, prepare_out_dir
 from slam.trajectory import write_tum
@@ -53,66 +53,6 @@ class RunResult:
     out_dir: Path
     metrics: dict
     interrupted: bool
-
-
-# --- building the world ---------------------------------------------------------------------
-def world_walls(scenario: Scenario, base_dir: Path) -> np.ndarray:
-    """Wall segments (N, 4) in metres for the scenario's world (floor plan, walls or map)."""
-    world = scenario.world
-    if world.floorplan is not None:
-        try:
-            return floorplan_walls(world.floorplan)
-        except (KeyError, ValueError) as e:
-            raise FleetslamError(f"world.floorplan: {e}") from None
-    if world.walls is not None:
-        walls = np.asarray(world.walls, float).reshape(-1, 4)
-        if len(walls) == 0:
-            raise FleetslamError("world.walls is empty: give at least one [x1, y1, x2, y2]")
-        return walls
-    path = Path(world.map)
-    grid = read_world_map(path if path.is_absolute() else base_dir / path)
-    return walls_from_occupancy(grid.occupied, grid.resolution, grid.origin[:2])
-
-
-def car_params(spec: RobotSpec) -> QCarParams:
-    """QCar parameters with the scenario's overrides."""
-    overrides = {k: v for k, v in spec.car.model_dump().items() if v is not None}
-    return QCarParams(**overrides)
-
-
-def lidar_params(spec: RobotSpec) -> LidarParams:
-    """RPLIDAR parameters from the scenario entry."""
-    return LidarParams(**spec.lidar.model_dump())
-
-
-def driver_for(spec: RobotSpec, parked: bool = False):
-    """The car's driver: pure pursuit on its route, a teleop timeline, or standing still
-    (``parked``: a late joiner waits where it starts)."""
-    if parked:
-        return PurePursuit([spec.start[:2]], spec.speed)
-    if spec.teleop is not None:
-        return Teleop(spec.teleop)
-    route = spec.route if spec.route is not None else [spec.start[:2]]
-    return PurePursuit(route, spec.speed, loop=spec.loop_route)
-
-
-def build_simulation(scenario: Scenario, walls: np.ndarray) -> Simulation:
-    """The pymunk world with every car; a car that cannot start where asked is a user error."""
-    sim = Simulation(walls, dt=scenario.dt, rng=np.random.default_rng(scenario.seed))
-    for spec in scenario.robots:
-        try:
-            sim.add_car(
-                spec.name,
-                np.array(spec.start, float),
-                car_params(spec),
-                lidar_params(spec),
-                driver_for(spec, parked=spec.join_at > 0),
-            )
-            if spec.faults.kidnap is not None:
-                sim.check_pose_free(spec.name, spec.faults.kidnap.to)
-        except ValueError as e:
-            raise FleetslamError(str(e)) from None
-    return sim
 
 
 # --- the run ---------------------------------------------------------------------------------
@@ -150,29 +90,19 @@ class Runner:
     def __init__(self, scenario: Scenario, out_dir: Path, base_dir: Path, record: bool = True):
         # build (and so validate) everything before the run folder is created
         self.scenario = scenario
-        self.walls = world_walls(scenario, base_dir)
-        check_against_world(scenario, walls_bounds(self.walls))
-        self.sim = build_simulation(scenario, self.walls)
-        self.robots = {
-            r.name: RobotRun(
-                r.name,
-                np.array(r.start, float),
-                make_robot_slam(r),
-                join_at=r.join_at,
-                faults=r.faults,
-            )
-            for r in scenario.robots
-        }
+        self.walls, self.sim = build_world(scenario, base_dir)
+        self.robots = {r.name: RobotRun.of(r) for r in scenario.robots}
+        self.faults = FaultSchedule(scenario.robots)
         spec = scenario.merge
         self.merger = MergeStage(merge_options(spec), scenario.seed) if spec else None
+        self.scoring = MergeScoring(self.merger) if spec else None
         self.merge_clock = Every(spec.every, first=spec.every) if spec else None
         if self.merger is not None:
             self.merger.start()  # before the recording starts its threads
         self.out_dir = prepare_out_dir(out_dir, "run folder")
         self.out = OutputFolder(self.out_dir)
         names = list(self.robots)
-        rrd = self.out.path("recording.rrd")
-        self.rec = Recording(rrd, names) if record else NullRecording()
+        self.rec = Recording(self.out.path("recording.rrd"), names) if record else NullRecording()
         self.path_clock = Every(PATH_LOG_PERIOD)
         self.series_clock = Every(SERIES_PERIOD)
         self.map_clock = Every(MAP_LOG_PERIOD, first=MAP_LOG_PERIOD)
@@ -207,15 +137,16 @@ class Runner:
               stop: StopRequest) -> None:  # fmt: skip
         """The main loop: every physics step, the stages of the pipeline in data-flow order;
         a signal stops it between steps."""
-        self.record_static()
+        self.rec.start(self.walls)
         timed = self.stopwatch
         while self.sim.t < self.scenario.duration - 1e-9:
             with timed("simulation"):
                 frames = self.sim.step()
+            self.rec.set_time(self.sim.t)
             self.observe(frames)
             with timed("recording"):
                 self.record_paths_and_maps()
-            self.apply_events()
+            self.apply_faults()
             with timed("merging"):
                 self.merge_if_due()
             with timed("planning"):
@@ -231,26 +162,12 @@ class Runner:
             self.collect_merge()  # the merge started at the last tick
 
     # --- the steps ---------------------------------------------------------------------------
-    def record_static(self) -> None:
-        self.rec.walls(self.walls)
-        for name in self.robots:
-            for quantity in (
-                "speed",
-                "odom_error_m",
-                "slam_error_m",
-                "acceptance_index",
-                "merge_rotation_error_deg",
-                "merge_translation_error_m",
-            ):
-                self.rec.series_style(quantity, name)
-
     def observe(self, frames: list[SensorFrame]) -> None:
         """Hand each new lidar turn to its car's consumers, and record it: the true pose and
         the scan every turn, the SLAM estimate at every scan SLAM used, odometry and speeds
         every SERIES_PERIOD (a log call costs about half a millisecond)."""
         if not frames:
             return
-        self.rec.set_time(self.sim.t)
         series_due = self.series_clock.due(self.sim.t)
         for frame in frames:
             robot, car = self.robots[frame.robot], self.sim.cars[frame.robot]
@@ -259,60 +176,38 @@ class Runner:
             if self.planner is not None and robot.name == self.planner.spec.robot:
                 self.planner.check_arrival(self.sim.t, frame.true_pose)
             with self.stopwatch("recording"):
-                self.rec.robot_pose(robot.name, frame.true_pose)
                 scan_pose = se2.compose(frame.true_pose, car.lidar.params.mount)
-                self.rec.scan(robot.name, se2.transform_points(scan_pose, frame.scan.points()))
+                scan = se2.transform_points(scan_pose, frame.scan.points())
+                self.rec.turn(robot.name, frame.true_pose, scan)
                 if series_due:
-                    self.rec.robot_pose(robot.name, robot.to_world(frame.odom_pose)[0], "odometry")
-                    self.rec.scalar("speed", robot.name, car.speed)
-                    self.rec.scalar("odom_error_m", robot.name, robot.odometry_error())
+                    odometry = robot.to_world(frame.odom_pose)[0]
+                    self.rec.odometry(robot.name, odometry, car.speed, robot.odometry_error())
                 if used:
-                    self.rec.robot_pose(robot.name, robot.to_world(robot.slam.pose)[0], "estimate")
-                    self.rec.scalar("slam_error_m", robot.name, robot.slam_error())
+                    estimate = robot.to_world(robot.slam.pose)[0]
+                    self.rec.estimate(robot.name, estimate, robot.slam_error())
 
     def record_paths_and_maps(self) -> None:
         """Whole paths every PATH_LOG_PERIOD and maps every MAP_LOG_PERIOD simulated seconds
         (re-logging them every turn would make the recording quadratic)."""
         if self.path_clock.due(self.sim.t):
-            self.rec.set_time(self.sim.t)
             for name, robot in self.robots.items():
-                self.rec.trajectory(name, np.array(robot.truth).reshape(-1, 3))
-                self.rec.trajectory(name, robot.to_world(robot.odometry), "odometry_path")
-                if robot.slam is not None and robot.slam.scans_used:
-                    self.rec.trajectory(
-                        name, robot.to_world(robot.slam.trajectory()[1]), "estimate_path"
-                    )
+                mapped = robot.slam is not None and robot.slam.scans_used
+                estimate = robot.to_world(robot.slam.trajectory()[1]) if mapped else None
+                truth = np.array(robot.truth).reshape(-1, 3)
+                self.rec.paths(name, truth, robot.to_world(robot.odometry), estimate)
         if self.map_clock.due(self.sim.t):
-            self.rec.set_time(self.sim.t)
             for name, robot in self.robots.items():
                 grid = robot.map()
                 if grid is not None:
-                    self.rec.grid_map(f"maps/{name}", grid)
                     nodes, edges = robot.slam.pose_graph()
-                    self.rec.pose_graph(name, robot.to_world(nodes), edges)
+                    self.rec.robot_map(name, grid, robot.to_world(nodes), edges)
 
-    def apply_events(self) -> None:
-        """Scheduled events: late joiners start their route, kidnapped cars are carried off."""
-        t = self.sim.t
-        for spec in self.scenario.robots:
-            name, kidnap = spec.name, spec.faults.kidnap
-            if spec.join_at > 0 and ("join", name) not in self.events and t >= spec.join_at:
-                self.sim.set_driver(name, driver_for(spec))
-                self.event("join", name, "joined the team")
-            if kidnap is not None and ("kidnap", name) not in self.events and t >= kidnap.at:
-                try:  # the target was checked against the walls; another car may stand there
-                    self.sim.teleport(name, np.array(kidnap.to, float))
-                    self.event("kidnap", name, f"carried to {list(kidnap.to)}")
-                except ValueError as e:
-                    self.event("kidnap", name, f"not carried off: {e}")
-            lost = spec.faults.link_lost_at
-            if lost is not None and ("link_lost", name) not in self.events and t >= lost:
-                self.event("link_lost", name, "its map no longer reaches the merger")
-
-    def event(self, kind: str, robot: str, message: str) -> None:
-        self.events[(kind, robot)] = self.sim.t
-        self.rec.set_time(self.sim.t)
-        self.rec.text("events", f"{robot}: {message}", "WARN" if kind != "join" else "INFO")
+    def apply_faults(self) -> None:
+        """Scheduled faults: late joiners start their route, kidnapped cars are carried off,
+        links are lost."""
+        for e in self.faults.apply(self.sim.t, self.sim):
+            self.events[(e.kind, e.robot)] = e.t
+            self.rec.event(e.robot, e.message, "INFO" if e.kind == "join" else "WARN")
 
     def merge_if_due(self) -> None:
         """Every merge.every seconds: take the merge started a period ago, relocalize late
@@ -324,13 +219,14 @@ class Runner:
         waiting = sorted(
             r.name
             for r in self.robots.values()
-            if r.join_at > 0 and not self.merger.relocalized(r.name)
+            if r.faults.late_joiner and not self.merger.relocalized(r.name)
         )
         for name in waiting:
-            if (found := self.merger.relocalize(self.robots[name], self.sim.t)) is not None:
-                self.rec.set_time(self.sim.t)
-                level = "INFO" if found["accepted"] else "WARN"
-                self.rec.text("merge/events", f"{name} relocalization: {found}", level)
+            robot = self.robots[name]
+            if (found := self.merger.relocalize(robot, self.sim.t)) is not None:
+                score = self.scoring.score_relocalization(robot, found)
+                level = "INFO" if found.accepted else "WARN"
+                self.rec.merge_event(f"{name} relocalization: {score}", level)
         held = {name for name in waiting if not self.merger.relocalized(name)}
         for robot in self.robots.values():
             robot.publish(self.sim.t)
@@ -340,43 +236,13 @@ class Runner:
         self.merger.submit([(r, grid) for r, grid in received if grid is not None])
 
     def collect_merge(self) -> None:
-        """Take the pending merge result and record it."""
+        """Take the pending merge result, score it against the truth and record it."""
         result = self.merger.collect()
         if result is None:
             return
-        self.rec.set_time(self.sim.t)
-        self.rec.grid_map("maps/global", result.global_map)
-        placements = {m.name: m for m in result.maps}
-        for name, place in placements.items():
-            score = self.merger.scores[name]
-            if score["acceptance_index"] is not None:
-                self.rec.scalar("acceptance_index", name, score["acceptance_index"])
-            if not place.merged:
-                self.rec.text("merge/events", f"{name} not merged: {place.reason}", "WARN")
-                continue
-            t = place.transform
-            self.rec.grid_map(
-                f"merge/{name}/map",
-                self.merger.inputs[name],
-                (t.x, t.y, t.theta),
-                t.scale,
-                opacity=0.5,
-            )
-            self.rec.points(
-                f"merge/{name}/pose",
-                t.apply(self.robots[name].slam.pose[None, :2]),
-                self.rec_colour(name),
-                radius=0.15,
-            )
-            self.rec.scalar("merge_rotation_error_deg", name, score["rotation_error_deg"])
-            self.rec.scalar("merge_translation_error_m", name, score["translation_error_m"])
-        inliers = [
-            placements[p.a].transform.apply(p.inlier_points_a)
-            for p in result.pairs
-            if p.accepted and placements[p.a].merged
-        ]
-        if inliers:
-            self.rec.points("merge/inliers", np.vstack(inliers), (255, 0, 255), radius=0.06)
+        scores = self.scoring.score_merge(self.robots)
+        positions = {m.name: self.robots[m.name].slam.pose for m in result.maps}
+        self.rec.merge_result(result, self.merger.inputs, positions, scores)
 
     def plan_if_ready(self) -> None:
         """Plan once the plan's car is placed on a global map and free to go (its route done,
@@ -397,24 +263,15 @@ class Runner:
         pose = robot.slam.pose
         start = (*t.apply(pose[None, :2])[0], pose[2] + t.theta)
         path_world = stage.plan(grid, start, reference_start)
-        self.rec.set_time(self.sim.t)
         if path_world is None:
-            self.rec.text("plan/events", f"no plan yet: {stage.failure}", "WARN")
+            self.rec.plan_event(f"no plan yet: {stage.failure}", "WARN")
             return
         stage.planned_at, stage.collisions_before = self.sim.t, car.collisions
         self.sim.set_driver(name, PurePursuit(stage.route(path_world), stage.spec.speed))
-        self.rec.path("plan/path", path_world)
-        self.rec.points("plan/goal", stage.goal_world[None, :2], (0, 160, 0), radius=0.2)
-        self.rec.path("merge/plan_path", stage.result.path, radius=0.05)
         inflated = inflated_obstacles(grid, stage.spec.radius)
         shown = np.where(inflated, 1.0, np.where(grid.known, 0.0, np.nan))
-        self.rec.grid_map(
-            "plan/inflated",
-            OccupancyMap(shown, grid.resolution, grid.origin),
-            tuple(reference_start),
-            opacity=0.4,
-        )
-        self.rec.text("plan/events", f"{name}: path of {stage.result.length_m:.1f} m found")
+        shown = OccupancyMap(shown, grid.resolution, grid.origin)
+        self.rec.plan(name, stage.result, path_world, stage.goal_world, shown, reference_start)
 
     def global_placement(self, name: str):
         """(global map, the car's map -> global transform, the reference car's start pose), or
@@ -422,14 +279,10 @@ class Runner:
         if self.merger is None:
             grid = self.robots[name].map()
             return None if grid is None else (grid, Similarity2D(), self.robots[name].start_pose)
-        result = self.merger.result
-        place = None if result is None else next((m for m in result.maps if m.name == name), None)
+        place = self.merger.placement(name)
         if place is None or not place.merged:
             return None
-        return result.global_map, place.transform, self.merger.reference.start_pose
-
-    def rec_colour(self, name: str):
-        return getattr(self.rec, "colours", {}).get(name, (0, 0, 0))
+        return self.merger.result.global_map, place.transform, self.merger.reference.start_pose
 
     def realtime_factor(self) -> float:
         return self.sim.t / self.wall_seconds if self.wall_seconds > 0 else 0.0
@@ -449,7 +302,7 @@ class Runner:
             "distance_m": float(car.distance_m),
             "odom_drift_m": robot.odometry_error(),
             "scans": len(robot.stamps),
-            **robot.fault_metrics(),
+            **robot.faults.metrics(),
         }
         if robot.slam is not None and robot.slam.scans_used:
             metrics.update(robot.slam_metrics(self.truth_raster if score_maps else None))
@@ -474,7 +327,7 @@ class Runner:
             car = self.sim.cars[self.planner.spec.robot]
             metrics["plan"] = self.planner.metrics(car.true_pose, car.collisions)
         if self.merger is not None:
-            metrics["merge"] = self.merger.metrics(self.scenario.merge.method, raster)
+            metrics["merge"] = self.scoring.metrics(self.scenario.merge.method, raster)
         return metrics
 
     def write_metrics(self, metrics: dict) -> None:

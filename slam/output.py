@@ -12,6 +12,8 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from slam.errors import FleetslamError
@@ -30,6 +32,23 @@ def prepare_out_dir(path: str | Path, what: str = "--out") -> Path:
     if not os.access(path, os.W_OK | os.X_OK):
         raise FleetslamError(f"{what} {path} is not writable: give a folder you can write to")
     return path
+
+
+@contextmanager
+def new_out_dir(path: Path, what: str = "--out") -> Iterator[Path]:
+    """``prepare_out_dir(path)`` for a block; if the block then fails with a user error, a
+    folder this call created is removed again when it is still empty (nothing ran)."""
+    existed = path.exists()
+    prepare_out_dir(path, what)
+    try:
+        yield path
+    except FleetslamError:
+        if not existed:
+            try:
+                path.rmdir()
+            except OSError:
+                pass
+        raise
 
 
 def strict_json(value, found: list[str] | None = None, where: str = ""):

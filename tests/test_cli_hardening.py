@@ -18,8 +18,9 @@ from pathlib import Path
 
 import pytest
 
-from scenarios import cli as cli_module
-from scenarios.cli import cli, has_display, rerun_command, web_viewer_url
+from scenarios import viewer as viewer_module
+from scenarios.cli import cli
+from scenarios.viewer import has_display, rerun_command, web_viewer_url
 
 CLI = [sys.executable, "-m", "scenarios.cli"]
 NO_DISPLAY = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
@@ -212,9 +213,9 @@ def test_view_without_a_display_says_what_to_do(capsys, tmp_path, monkeypatch):
     (tmp_path / "recording.rrd").write_bytes(b"")
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    monkeypatch.setattr(cli_module.sys, "platform", "linux")
+    monkeypatch.setattr(viewer_module.sys, "platform", "linux")
     started = []
-    monkeypatch.setattr(cli_module, "_start", lambda *a, **k: started.append(a))
+    monkeypatch.setattr(viewer_module, "_start", lambda *a, **k: started.append(a))
     line = one_error(capsys, ["view", str(tmp_path)])
     assert "--web" in line and "rerun recording.rrd" in line
     assert not started  # rerun was not started

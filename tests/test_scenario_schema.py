@@ -68,7 +68,7 @@ def test_every_builtin_scenario_validates():
 def test_builtin_routes_clear_the_walls():
     """Every leg of every built-in route keeps 0.3 m from the walls (a QCar is 0.19 m wide),
     except office_faults' qcar4, which drives into a wall on purpose."""
-    from scenarios.runner import world_walls
+    from scenarios.world import world_walls
     from sim.floorplans import route_clearance
 
     for name in builtin_scenarios():

@@ -4,6 +4,7 @@ say what happened."""
 import numpy as np
 import pytest
 
+from scenarios.faults import CarFaults
 from scenarios.robot import RobotRun
 from scenarios.runner import Every, run_scenario
 from scenarios.schema import FaultSpec, load_scenario, parse_scenario
@@ -11,12 +12,12 @@ from slam.occupancy_map import OccupancyMap
 
 
 def robot_with(**faults) -> RobotRun:
-    return RobotRun("r", np.zeros(3), faults=FaultSpec(**faults))
+    return RobotRun("r", np.zeros(3), faults=CarFaults(spec=FaultSpec(**faults)))
 
 
 def test_dropout_bursts_follow_their_schedule():
     robot = robot_with(dropout_bursts={"every": 10, "duration": 2, "first": 5})
-    blind = [t for t in np.arange(0, 30, 0.5) if robot.blind(t)]
+    blind = [t for t in np.arange(0, 30, 0.5) if robot.faults.blind(t)]
     assert blind == [5.0, 5.5, 6.0, 6.5, 15.0, 15.5, 16.0, 16.5, 25.0, 25.5, 26.0, 26.5]
 
 
