@@ -15,3 +15,12 @@ def data_dir() -> Path:
     if not DATA.is_dir():
         pytest.skip(f"real data not found at {DATA}")
     return DATA
+
+
+def data_file(rel: str) -> Path:
+    """The file ``rel`` of the real data (or of ``$FLEETSLAM_DATA/..`` for ``../tools/...``);
+    skips the calling test when it is absent. For helpers that are not fixtures."""
+    path = DATA / rel
+    if not path.exists():
+        pytest.skip(f"real data absent: {path}")
+    return path

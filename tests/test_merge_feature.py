@@ -16,6 +16,7 @@ from merge.result import Similarity2D
 from merge.verification import verify
 from slam.map_server import read_map
 from slam.occupancy_map import OccupancyMap
+from tests.conftest import data_file
 from tests.merge_testmaps import crop_pose, render, synthetic_floorplan, truth
 
 SIZE = (11.0, 9.0)
@@ -191,11 +192,8 @@ def test_registry_rejects_duplicates_and_lists_choices():
 
 @pytest.fixture(scope="module")
 def mapcuts_cases(tmp_path_factory):
-    from tests.conftest import DATA
-
-    tool = DATA.parent / "tools" / "mapcuts.py"
-    if not (DATA / "maps").is_dir() or not tool.is_file():
-        pytest.skip("../shared/data/maps or ../shared/tools/mapcuts.py not found")
+    tool = data_file("../tools/mapcuts.py")
+    maps = data_file("maps")
     spec = importlib.util.spec_from_file_location("mapcuts", tool)
     mapcuts = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mapcuts)
@@ -208,7 +206,7 @@ def mapcuts_cases(tmp_path_factory):
         ("willow-2010-02-18-0.10.yaml", 1.0),
     ]:
         tag = name.split("/")[0].split(".")[0]
-        cases.append(mapcuts.cut(str(DATA / "maps" / name), str(out), tag, rng, factor))
+        cases.append(mapcuts.cut(str(maps / name), str(out), tag, rng, factor))
     (out / "cases.json").write_text(json.dumps(cases))
     return mapcuts, out, cases
 

@@ -13,8 +13,10 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
+from rerun.chunk import RrdReader
 
 from scenarios.runner import Runner
 from scenarios.schema import parse_scenario
@@ -30,8 +32,9 @@ def room(**changes) -> dict:
         "name": "room",
         "duration": 2.0,
         "world": {"walls": ROOM},
-        "robots": [{"name": "q1", "start": [2.0, 3.0, 0.0], "route": [[6, 3]],
-                    "slam": {"r": 10, "T": 2}}],  # fmt: skip
+        "robots": [
+            {"name": "q1", "start": [2.0, 3.0, 0.0], "route": [[6, 3]], "slam": {"r": 10, "T": 2}}
+        ],  # fmt: skip
     }
     raw.update(changes)
     return raw
@@ -63,7 +66,6 @@ def test_output_folder_writes_inside_and_atomically(tmp_path):
 
 
 def test_strict_json_converts_numpy():
-    np = pytest.importorskip("numpy")
     found = []
     assert strict_json({"x": np.float32(np.nan), "y": np.arange(2)}, found) == {
         "x": None,
@@ -166,7 +168,6 @@ def read_strict(path: Path) -> dict:
 
 @pytest.mark.slow
 def test_sigterm_leaves_a_complete_run_folder(tmp_path):
-    rrd = pytest.importorskip("rerun.chunk")
     proc, out = start_run(tmp_path, duration=600.0)
     wait_for(out / "metrics.json", proc)  # the first checkpoint: the run is well under way
     proc.send_signal(signal.SIGTERM)
@@ -177,7 +178,7 @@ def test_sigterm_leaves_a_complete_run_folder(tmp_path):
     assert metrics["interrupted"] is True and 0 < metrics["sim_seconds"] < 600
     assert (out / "trajectories" / "q1.gt.tum").stat().st_size > 0
     assert (out / "maps" / "q1.yaml").is_file()
-    rows = sum(ch.num_rows for ch in rrd.RrdReader(str(out / "recording.rrd")).stream())
+    rows = sum(ch.num_rows for ch in RrdReader(str(out / "recording.rrd")).stream())
     assert rows > 0
 
 

@@ -13,6 +13,7 @@ from sim.floorplans import (
     route_clearance,
     walls_from_occupancy,
 )
+from tests.conftest import data_file
 
 
 def _point_segment_distance(p, walls):
@@ -166,20 +167,10 @@ def test_free_space_mask_stays_inside():
     assert free[cell(19.0, 8.0)] and not free[cell(10.0, 7.0)] and not free[cell(-0.5, -0.5)]
 
 
-def _data_dir():
-    import os
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    return Path(os.environ.get("FLEETSLAM_DATA", root / ".." / "shared" / "data"))
-
-
 def test_real_map_server_map_becomes_walls_the_lidar_sees():
     """Willow Garage map (0.1 m cells): the walls lie on the occupied cells' edges, so every lidar
     return from a free cell lands within one cell of an occupied cell."""
-    path = _data_dir() / "maps" / "willow-2010-02-18-0.10.yaml"
-    if not path.exists():
-        pytest.skip("real data not available")
+    path = data_file("maps/willow-2010-02-18-0.10.yaml")
     from scipy import ndimage
 
     from sim.lidar import cast_rays

@@ -1,7 +1,5 @@
 """Grid SLAM front end: log-odds grid, correlative scan matcher, GridSlam gating and robustness."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -9,8 +7,7 @@ from slam import se2
 from slam.grid import LOG_ODDS_HIT, LOG_ODDS_MISS, LogOddsGrid
 from slam.grid_slam import GridSlam, make_grid_slam
 from slam.scan_matcher import CorrelativeScanMatcher, field_for_scan, voxel_filter
-
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+from tests.conftest import data_file
 
 # a 10 m x 6 m room with a box and a slanted wall: (x1, y1, x2, y2) segments, metres
 ROOM = np.array(
@@ -124,10 +121,7 @@ def test_scan_matcher_recovers_a_known_offset(seed):
 def _intel_gfs_scans(n):
     from slam.logs import read_carmen
 
-    path = DATA / "carmen" / "intel.gfs.log"
-    if not path.is_file():
-        pytest.skip("real data absent")
-    log = read_carmen(path)
+    log = read_carmen(data_file("carmen/intel.gfs.log"))
     return log.scans[:n]
 
 

@@ -2,7 +2,6 @@
 
 import gzip
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,15 +21,9 @@ from slam.logs import read_carmen, read_exp2, read_intel_json
 from slam.occupancy_map import OccupancyMap
 from slam.replay import replay_log
 from slam.trajectory import read_tum
+from tests.conftest import data_file
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-
-
-def need(rel: str) -> Path:
-    path = DATA / rel
-    if not path.is_file():
-        pytest.skip(f"real data absent: {path}")
-    return path
+need = data_file  # a real log or relations file; the test skips without it
 
 
 def flaser_line(n, ranges, pose, stamp):

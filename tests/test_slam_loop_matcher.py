@@ -5,6 +5,7 @@ import pytest
 
 from scenarios.experiments.loop_protocol import loop_pairs, robustness_trial
 from slam import se2
+from slam.logs import read_carmen
 from slam.loop_matcher import WideWindowMatcher, max_pyramid, render_submap
 from tests.slam_loop_world import CORRIDOR, ROOM, scan
 
@@ -64,7 +65,6 @@ def test_empty_and_tiny_scans_do_not_match():
 
 @pytest.fixture
 def intel(data_dir):
-    read_carmen = pytest.importorskip("slam.logs").read_carmen
     log = read_carmen(data_dir / "carmen" / "intel.gfs.log")
     stamps = np.array([s.stamp for s in log.scans])
     poses = np.array([s.odom for s in log.scans])

@@ -3,7 +3,7 @@ cluster agreeing with the in-process run."""
 
 import json
 
-import pytest
+from dask import distributed
 from typer.testing import CliRunner
 
 from scenarios.cli import app
@@ -56,7 +56,6 @@ def test_resume_recomputes_only_missing_cases_and_more_runs(tmp_path):
 
 
 def test_process_pool_and_dask_cluster_agree_with_in_process(tmp_path):
-    distributed = pytest.importorskip("dask.distributed")
     local = run_sweep(EXP, tmp_path / "local", runs=2, workers=1, quick=True, progress=False)
     pool = run_sweep(EXP, tmp_path / "pool", runs=2, workers=2, quick=True, progress=False)
     assert without_times(pool.results) == without_times(local.results)
