@@ -33,7 +33,7 @@ from sim.floorplans import rasterize
 from slam import se2
 from slam.backend import make_backend
 from slam.errors import FleetslamError
-from slam.evaluation import align_se2, ate_rmse, map_iou, rpe
+from slam.evaluation import align_se2, map_score, trajectory_errors
 from slam.grid_slam import make_grid_slam
 from slam.map_server import write_map
 from slam.output import OutputFolder, prepare_out_dir
@@ -249,10 +249,8 @@ def _map(log: RobotLog, walls: np.ndarray, r: float, T: float):
     index = {float(s): i for i, s in enumerate(log.stamps)}
     truth = log.truth_local()[[index[float(s)] for s in stamps]]
     occupied, origin = rasterize(walls, grid.resolution)
-    iou = map_iou(
-        grid, occupied, grid.resolution, (*origin, 0.0), log.start_pose, tolerance_cells=1
-    )
-    ate = ate_rmse(est, truth)
+    iou = map_score(grid, occupied, origin, log.start_pose)
+    ate, rpe = trajectory_errors(est, truth)
     tolerance = max(1, int(round(PRECISION_TOLERANCE_M * r)))
     precision = map_precision(grid, occupied, origin, log.start_pose, tolerance)
     run = MapRun(
@@ -267,7 +265,7 @@ def _map(log: RobotLog, walls: np.ndarray, r: float, T: float):
         float(cpu),
         float(wall),
         ate,
-        rpe(est, truth)[0],
+        rpe,
         iou,
         precision,
         len(slam.loop_closures),

@@ -14,7 +14,7 @@ from merge.result import Similarity2D
 from scenarios.merging import MergeStage
 from scenarios.robot import RobotRun
 from slam import se2
-from slam.evaluation import map_iou
+from slam.evaluation import map_score
 
 REFERENCE_REASON = "the reference map: the others are placed on it, so it has no index of its own"
 
@@ -84,9 +84,6 @@ class MergeScoring:
         merger = self.merger
         if truth_raster is not None and merger.result is not None:
             g = merger.result.global_map
-            occupied, origin = truth_raster(g.resolution)
-            metrics["global_map_iou"] = map_iou(
-                g, occupied, g.resolution, (*origin, 0.0), merger.reference.start_pose,
-                tolerance_cells=1,
-            )  # fmt: skip
+            truth = truth_raster(g.resolution)
+            metrics["global_map_iou"] = map_score(g, *truth, merger.reference.start_pose)
         return metrics

@@ -15,7 +15,7 @@ from scenarios.schema import RobotSpec
 from sim.world import SensorFrame
 from slam import se2
 from slam.backend import make_backend
-from slam.evaluation import ate_rmse, map_iou, rpe
+from slam.evaluation import map_score, trajectory_errors
 from slam.grid_slam import GridSlam, make_grid_slam
 from slam.occupancy_map import OccupancyMap
 
@@ -119,22 +119,19 @@ class RobotRun:
         slam = self.slam
         _, est, truth = self.slam_trajectory()
         grid = slam.map()
+        ate, rpe = trajectory_errors(est, truth)
         metrics = {
             "r": slam.r,
             "T": slam.T,
             "scans_used": slam.scans_used,
             "map_shape": list(grid.shape),
             "slam_seconds": float(slam.seconds),
-            "ate_rmse_m": ate_rmse(est, truth),
-            "rpe_m": rpe(est, truth)[0],
+            "ate_rmse_m": ate,
+            "rpe_m": rpe,
             "loop_closures": len(slam.loop_closures),
         }
         if truth_raster is not None:
-            occupied, origin = truth_raster(grid.resolution)
-            # one cell of tolerance: a wall on a cell border may land in either neighbour
-            metrics["map_iou"] = map_iou(
-                grid, occupied, grid.resolution, (*origin, 0.0), self.start_pose, tolerance_cells=1
-            )
+            metrics["map_iou"] = map_score(grid, *truth_raster(grid.resolution), self.start_pose)
         return metrics
 
     def map(self) -> OccupancyMap | None:

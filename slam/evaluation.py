@@ -181,3 +181,22 @@ def map_iou(
         inter = (est & gt).sum()
         union = (est | gt).sum()
     return float(inter / union) if union else float("nan")
+
+
+MAP_TOLERANCE_CELLS = 1  # a wall on a cell border may land in either neighbour
+
+
+def trajectory_errors(estimate, truth) -> tuple[float, float]:
+    """(ATE RMSE, RPE) in metres of estimated poses (N, 3) against true poses in the same frame:
+    the two trajectory scores every run, dataset and sweep reports."""
+    return ate_rmse(estimate, truth), rpe(estimate, truth)[0]
+
+
+def map_score(grid: OccupancyMap, truth_occupied, truth_origin, map_to_world) -> float:
+    """Occupied-cell IoU of ``grid`` against a ground-truth raster at the grid's resolution
+    (lower-left corner ``truth_origin`` (x, y) m, world frame), with the map frame placed in the
+    world by ``map_to_world`` (x, y, theta), allowing MAP_TOLERANCE_CELLS of offset: the map
+    score every run, dataset and merge reports."""
+    origin = (float(truth_origin[0]), float(truth_origin[1]), 0.0)
+    return map_iou(grid, truth_occupied, grid.resolution, origin, map_to_world,
+                   tolerance_cells=MAP_TOLERANCE_CELLS)  # fmt: skip
