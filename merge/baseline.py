@@ -7,12 +7,13 @@ Its maps are composited by taking the most occupied value (``fuse_maps(..., mode
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from merge.estimation import fit_similarity
-from merge.methods import register_pair_method
+from merge.methods import options_of, register_pair_method
 from merge.occupancy_image import occupancy_image
 from merge.result import PairResult, confidence
 from slam.occupancy_map import OccupancyMap
@@ -25,19 +26,29 @@ def ros_image(grid: OccupancyMap) -> np.ndarray:
     return np.where(m == 1, 100, np.where(m == 0, 0, 255)).astype(np.uint8)
 
 
-@register_pair_method("baseline")
+@dataclass(frozen=True)
+class BaselineOptions:
+    """Acceptance at stitching confidence >= ``min_confidence``; ``match_conf`` 0.3 is OpenCV's
+    AffineBestOf2NearestMatcher default (nearest < 0.7 x second nearest)."""
+
+    min_confidence: float = 1.0
+    match_conf: float = 0.3
+
+
+@register_pair_method("baseline", BaselineOptions)
 def baseline_pair(
     a: OccupancyMap,
     b: OccupancyMap,
     name_a: str = "a",
     name_b: str = "b",
     rng: np.random.Generator | None = None,
-    min_confidence: float = 1.0,
-    match_conf: float = 0.3,
-    **_: object,
+    options: BaselineOptions | None = None,
+    **given: object,
 ) -> PairResult:
-    """b's frame -> a's frame the map_merge way (see the module docstring); ``match_conf``
-    0.3 is OpenCV's AffineBestOf2NearestMatcher default (nearest < 0.7 x second nearest)."""
+    """b's frame -> a's frame the map_merge way (see the module docstring), with ``options``
+    (default ``BaselineOptions()``) and the ``given`` keywords replacing its fields."""
+    o = options_of(BaselineOptions, options, given, "baseline")
+    min_confidence, match_conf = o.min_confidence, o.match_conf
     t0 = time.perf_counter()
     if rng is not None:
         cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from merge.result import Similarity2D
-from slam.errors import FleetslamError
+from slam.registry import Registry, one_of
 
-MODELS = ("rigid", "similarity")
+MODELS = ("rigid", "similarity")  # a fixed choice of the mathematics, not a plug-in
 
 
 @dataclass
@@ -82,14 +82,12 @@ def ransac_cost(r2: np.ndarray, threshold: float) -> np.ndarray:
     return -(r2 < threshold**2).sum(-1).astype(float)
 
 
-ESTIMATORS: dict[str, Callable[[np.ndarray, float], np.ndarray]] = {}
+ESTIMATORS: Registry[Callable[[np.ndarray, float], np.ndarray]] = Registry("estimator")
 
 
 def register_estimator(name: str, cost: Callable) -> None:
     """Add a sample-consensus cost ``cost(r2 (K, N), threshold) -> (K,)`` under ``name``."""
-    if name in ESTIMATORS:
-        raise ValueError(f"estimator {name!r} is already registered")
-    ESTIMATORS[name] = cost
+    ESTIMATORS.add(name, cost)
 
 
 register_estimator("msac", msac_cost)
@@ -120,14 +118,8 @@ class SampleConsensus:
         refits: int = 3,
         batch: int = 100,
     ):
-        if estimator not in ESTIMATORS:
-            raise FleetslamError(
-                f"unknown estimator {estimator!r}; choose one of: {', '.join(sorted(ESTIMATORS))}"
-            )
-        if model not in MODELS:
-            raise FleetslamError(f"unknown model {model!r}; choose one of: {', '.join(MODELS)}")
-        self.cost = ESTIMATORS[estimator]
-        self.with_scale = model == "similarity"
+        self.cost = ESTIMATORS.lookup(estimator)
+        self.with_scale = one_of(model, MODELS, "model") == "similarity"
         self.threshold, self.max_trials, self.confidence = threshold, max_trials, confidence
         self.refits, self.batch = refits, batch
 

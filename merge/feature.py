@@ -12,20 +12,22 @@ by agreeing free cells, stays near 0.9 for wrong transforms."""
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 
 from merge.correlation import dense_hypotheses
-from merge.estimation import SampleConsensus
-from merge.features import FeatureExtractor, Features, match_features
-from merge.methods import register_pair_method
+from merge.estimation import ESTIMATORS, MODELS, SampleConsensus
+from merge.features import FeatureExtractor, Features, check_combination, match_features
+from merge.methods import options_of, register_pair_method
 from merge.occupancy_image import OccupancyImage, occupancy_image
 from merge.refinement import WallICP
 from merge.result import PairResult, Similarity2D, confidence
-from merge.verification import PairVerifier, Verdict
+from merge.verification import MIN_ACCEPTANCE, MIN_INLIERS, PairVerifier, Verdict
+from slam.errors import FleetslamError
 from slam.occupancy_map import OccupancyMap
+from slam.registry import one_of
 
 
 def frontier_mask(oi: OccupancyImage, margin: int) -> np.ndarray | None:
@@ -146,101 +148,142 @@ def dense_fallback_hypotheses(
     return out
 
 
+RATIO = 0.95  # Lowe's ratio test of the matches (feature-based merging paper 4.4)
+# The image-stitching paper matches by brute force (3.1, step 3): mutual nearest neighbours, no
+# ratio test; the matching graph and relocalization match so unless told otherwise.
+BRUTE_FORCE = {"cross_check": True, "ratio": 1.0}
+
+
+@dataclass(frozen=True)
+class FeatureOptions:
+    """The options of the feature pair method (see ``feature_pair``), checked when built.
+
+    Images: rendered at ``pixel_size`` metres per pixel (None or "coarse": the coarser map
+    resolution, at least ``min_pixel_size``; "fine": the finer one), unknown cells at grey
+    ``unknown_value``, walls thickened by ``wall_radius`` pixels and blurred by ``blur``
+    pixels; keypoints kept ``frontier_margin`` pixels from exploration frontiers. Matching: the
+    ``ratio`` test (None: RATIO, or 1.0 in the matching graph) and, with ``cross_check``
+    (None: off, or on in the matching graph), mutual nearest neighbours only. Estimation:
+    ``estimator`` with ``model`` at an inlier threshold of ``threshold_px`` pixels, at most
+    ``max_trials`` trials for ``confidence_level``, up to ``max_hypotheses`` hypotheses, each
+    refined by ICP on the walls (``refine``); ``dense_fallback`` tries ``dense_candidates``
+    correlation hypotheses when none passes. Verification (merge.verification): at least
+    ``min_inliers`` inliers, omega >= ``min_acceptance``, walls on walls >= ``min_wall_agreement``
+    (``distinct_wall_agreement`` for an overlap that fits nowhere else) within
+    ``wall_tolerance`` metres, overlap >= ``min_overlap_fraction`` of the smaller map,
+    self-similarity < ``max_self_similarity``; a rival hypothesis with ``ambiguity_ratio`` of the
+    winner's support rejects the pair. ``fallback_pixel_sizes`` (metres): pixel sizes tried
+    again, in order, when nothing is accepted at the first one."""
+
+    detector: str = "kaze"
+    descriptor: str = "sift"
+    estimator: str = "msac"
+    model: str = "rigid"
+    pixel_size: float | str | None = None
+    min_pixel_size: float = 0.08
+    ratio: float | None = None
+    cross_check: bool | None = None
+    threshold_px: float = 2.0
+    max_trials: int = 1000
+    confidence_level: float = 0.99
+    min_inliers: int = MIN_INLIERS
+    min_acceptance: float = MIN_ACCEPTANCE
+    min_wall_agreement: float = 0.97
+    distinct_wall_agreement: float = 0.9
+    min_overlap_fraction: float = 0.3
+    max_self_similarity: float = 0.97
+    ambiguity_ratio: float = 0.8
+    max_hypotheses: int = 3
+    refine: bool = True
+    dense_fallback: bool = True
+    wall_tolerance: float = 0.1
+    dense_candidates: int = 6
+    frontier_margin: int = 3
+    unknown_value: int = 128
+    blur: float = 1.0
+    wall_radius: int = 1
+    fallback_pixel_sizes: tuple[float, ...] = ()
+
+    def __post_init__(self):
+        check_combination(self.detector, self.descriptor)
+        ESTIMATORS.lookup(self.estimator)
+        one_of(self.model, MODELS, "model")
+        if isinstance(self.pixel_size, str) and self.pixel_size not in ("coarse", "fine"):
+            raise FleetslamError(
+                f"pixel_size is metres, 'coarse' or 'fine', not {self.pixel_size!r}"
+            )
+
+
+def brute_force(options: FeatureOptions) -> FeatureOptions:
+    """``options`` with brute-force matching (``BRUTE_FORCE``) where ratio and cross_check were
+    left to the caller (None): the matching graph's and relocalization's default."""
+    chosen = {k: v for k, v in BRUTE_FORCE.items() if getattr(options, k) is None}
+    return replace(options, **chosen) if chosen else options
+
+
 def _feature_pair_at(
     a: OccupancyMap,
     b: OccupancyMap,
-    name_a: str = "a",
-    name_b: str = "b",
-    detector: str = "kaze",
-    descriptor: str = "sift",
-    estimator: str = "msac",
-    model: str = "rigid",
-    rng: np.random.Generator | None = None,
-    pixel_size: float | None = None,
-    min_pixel_size: float = 0.08,
-    ratio: float = 0.95,
-    cross_check: bool = False,
-    threshold_px: float = 2.0,
-    max_trials: int = 1000,
-    confidence_level: float = 0.99,
-    min_inliers: int = 6,
-    min_acceptance: float = 0.9,
-    min_wall_agreement: float = 0.97,
-    distinct_wall_agreement: float = 0.9,
-    min_overlap_fraction: float = 0.3,
-    max_self_similarity: float = 0.97,
-    ambiguity_ratio: float = 0.8,
-    max_hypotheses: int = 3,
-    refine: bool = True,
-    dense_fallback: bool = True,
-    wall_tolerance: float = 0.1,
-    dense_candidates: int = 6,
-    frontier_margin: int = 3,
-    unknown_value: int = 128,
-    blur: float = 1.0,
-    wall_radius: int = 1,
-    **_: object,
+    name_a: str,
+    name_b: str,
+    rng: np.random.Generator | None,
+    o: FeatureOptions,
 ) -> PairResult:
-    """Match map ``b`` against map ``a``: the PairResult's transform maps b's metric frame into
-    a's (p_a = s R p_b + t). Both maps are rendered at ``pixel_size`` metres (default: the
-    coarser resolution, at least ``min_pixel_size``; "fine": the finer one) so features share
-    one scale; the inlier threshold is ``threshold_px`` such pixels (default 2). Verification
-    and ICP work at the maps' own (coarser) resolution.
+    """Match map ``b`` against map ``a`` once, at the pixel size ``o.pixel_size``: the
+    PairResult's transform maps b's metric frame into a's (p_a = s R p_b + t). Both maps are
+    rendered at one pixel size so features share one scale; verification and ICP work at the
+    maps' own (coarser) resolution.
 
-    Steps: occupancy images (unknown grey, walls thickened by ``wall_radius`` pixels and
-    blurred by ``blur``), keypoints away from exploration frontiers (``frontier_margin``
-    pixels), nearest-neighbour matches passing the ``ratio`` test, then up to
-    ``max_hypotheses`` MSAC/RANSAC hypotheses, each from the outliers of the previous ones,
-    each refined by ICP on the walls (``refine``) and verified (merge.verification.verify with
-    ``min_inliers``, ``min_acceptance`` = omega threshold, ``min_wall_agreement`` (or
-    ``distinct_wall_agreement`` for an overlap that fits nowhere else),
-    ``min_overlap_fraction``, ``max_self_similarity``). The accepted hypothesis with the most
-    walls on walls wins; a distinct accepted one with at least ``ambiguity_ratio`` of that
-    support means the maps fit two ways (symmetric or repeated structure): rejected.
-    Options other methods take (``names``, ...) are ignored."""
+    Steps: occupancy images, keypoints away from exploration frontiers, nearest-neighbour
+    matches, then up to ``o.max_hypotheses`` MSAC/RANSAC hypotheses, each from the outliers of
+    the previous ones, each refined by ICP on the walls and verified. The accepted hypothesis
+    with the most walls on walls wins; a distinct accepted one with at least
+    ``o.ambiguity_ratio`` of that support means the maps fit two ways (symmetric or repeated
+    structure): rejected."""
     t0 = time.perf_counter()
     rng = np.random.default_rng() if rng is None else rng
     cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
     coarse = max(a.resolution, b.resolution)
+    pixel_size = o.pixel_size
     if pixel_size is None or pixel_size == "coarse":
-        pixel_size = max(coarse, min_pixel_size)
+        pixel_size = max(coarse, o.min_pixel_size)
     elif pixel_size == "fine":
         pixel_size = min(a.resolution, b.resolution)
     pixel_size = float(pixel_size)
-    extractor = FeatureExtractor(detector, descriptor)
-    render = dict(unknown_value=unknown_value, blur=blur, wall_radius=wall_radius)
+    extractor = FeatureExtractor(o.detector, o.descriptor)
+    render = dict(unknown_value=o.unknown_value, blur=o.blur, wall_radius=o.wall_radius)
     ia, ib = occupancy_image(a, pixel_size, **render), occupancy_image(b, pixel_size, **render)
-    fa, fb = extract(ia, extractor, frontier_margin), extract(ib, extractor, frontier_margin)
+    margin = o.frontier_margin
+    fa, fb = extract(ia, extractor, margin), extract(ib, extractor, margin)
     result = PairResult(name_a, name_b, None, method="feature")
     result.keypoints_a, result.keypoints_b = len(fa), len(fb)
     result.t_detection = fa.t_detection + fb.t_detection
     result.t_description = fa.t_description + fb.t_description
 
     t1 = time.perf_counter()
-    pairs = match_features(fa, fb, extractor.norm, ratio, cross_check)
+    ratio = RATIO if o.ratio is None else o.ratio
+    pairs = match_features(fa, fb, extractor.norm, ratio, bool(o.cross_check))
     result.t_matching = time.perf_counter() - t1
     result.matches = len(pairs)
     pa = ia.pixel_to_world(fa.points[pairs[:, 0]]) if len(pairs) else np.zeros((0, 2))
     pb = ib.pixel_to_world(fb.points[pairs[:, 1]]) if len(pairs) else np.zeros((0, 2))
 
     t2 = time.perf_counter()
-    consensus = SampleConsensus(
-        estimator, model, threshold_px * pixel_size, max_trials, confidence_level
-    )
+    threshold = o.threshold_px * pixel_size  # metres
+    consensus = SampleConsensus(o.estimator, o.model, threshold, o.max_trials, o.confidence_level)
     verifier = PairVerifier(
         a,
         b,
         coarse,
-        min_inliers=min_inliers,
-        min_acceptance=min_acceptance,
-        min_wall_agreement=min_wall_agreement,
-        min_overlap_fraction=min_overlap_fraction,
-        max_self_similarity=max_self_similarity,
-        tolerance_m=wall_tolerance,
-        distinct_wall_agreement=distinct_wall_agreement,
+        min_inliers=o.min_inliers,
+        min_acceptance=o.min_acceptance,
+        min_wall_agreement=o.min_wall_agreement,
+        min_overlap_fraction=o.min_overlap_fraction,
+        max_self_similarity=o.max_self_similarity,
+        tolerance_m=o.wall_tolerance,
+        distinct_wall_agreement=o.distinct_wall_agreement,
     )
-    icp = WallICP(a, b) if refine else None
-    refine_radius = 2 * threshold_px * pixel_size
+    icp = WallICP(a, b) if o.refine else None
     hypotheses = find_hypotheses(
         pa,
         pb,
@@ -248,14 +291,14 @@ def _feature_pair_at(
         icp,
         verifier,
         rng,
-        max_hypotheses,
-        min_inliers,
-        refine_radius,
-        model == "similarity",
+        o.max_hypotheses,
+        o.min_inliers,
+        2 * threshold,  # the ICP search radius
+        o.model == "similarity",
     )
-    if dense_fallback and not any(h.verdict.accepted for h in hypotheses):
+    if o.dense_fallback and not any(h.verdict.accepted for h in hypotheses):
         hypotheses += dense_fallback_hypotheses(
-            a, b, coarse, icp, verifier, pa, pb, threshold_px * pixel_size, dense_candidates
+            a, b, coarse, icp, verifier, pa, pb, threshold, o.dense_candidates
         )
     result.t_estimation = time.perf_counter() - t2
 
@@ -268,7 +311,7 @@ def _feature_pair_at(
         return finish(False, f"too few keypoints ({len(fa)} in {name_a}, {len(fb)} in {name_b})")
     if not hypotheses:
         return finish(False, f"no consistent transform among {len(pairs)} matches")
-    best, rival = choose(hypotheses, ambiguity_ratio, probe_points(b, pb), 4 * pixel_size)
+    best, rival = choose(hypotheses, o.ambiguity_ratio, probe_points(b, pb), 4 * pixel_size)
     verdict = best.verdict
     if verdict.accepted:  # the costly self-similarity check, for the winner only
         verdict = verifier.verify(best.transform, None if best.dense else len(best.inliers))
@@ -293,29 +336,33 @@ def _feature_pair_at(
     return finish(True, None)
 
 
-@register_pair_method("feature")
+@register_pair_method("feature", FeatureOptions)
 def feature_pair(
     a: OccupancyMap,
     b: OccupancyMap,
-    fallback_pixel_sizes: tuple[float, ...] = (),
-    **options,
+    name_a: str = "a",
+    name_b: str = "b",
+    rng: np.random.Generator | None = None,
+    options: FeatureOptions | None = None,
+    **given: object,
 ) -> PairResult:
-    """The feature pair method (see ``_feature_pair_at`` for every option): when no transform is
-    accepted at the first pixel size, features are detected again on images of each of
+    """The feature pair method: b's frame -> a's frame (p_a = s R p_b + t, metres), with
+    ``options`` (default ``FeatureOptions()``) and the ``given`` keywords replacing its fields
+    (an unknown one is a FleetslamError with "did you mean"). When no transform is accepted at
+    the first pixel size, features are detected again on images of each of
     ``fallback_pixel_sizes`` metres (unless equal to the first), which sees the walls at other
     scales; the first accepted result wins, else the first attempt's rejection is reported.
     ``seconds`` and the timings add up over the attempts."""
-    first = _feature_pair_at(a, b, **options)
-    if first.accepted:
+    o = options_of(FeatureOptions, options, given, "feature")
+    first = _feature_pair_at(a, b, name_a, name_b, rng, o)
+    if first.accepted or o.pixel_size not in (None, "coarse"):
         return first
-    used = max(a.resolution, b.resolution, options.get("min_pixel_size", 0.08))
-    if options.get("pixel_size") not in (None, "coarse"):
-        return first
+    used = max(a.resolution, b.resolution, o.min_pixel_size)
     spent = first.seconds
-    for size in fallback_pixel_sizes:
+    for size in o.fallback_pixel_sizes:
         if abs(size - used) < 0.01 * used:
             continue
-        again = _feature_pair_at(a, b, **{**options, "pixel_size": size})
+        again = _feature_pair_at(a, b, name_a, name_b, rng, replace(o, pixel_size=size))
         spent += again.seconds
         if again.accepted:
             again.seconds = spent

@@ -1,7 +1,7 @@
 """Keypoint detectors, descriptors and matching for occupancy images (feature-based merging
 paper, sections 4.2-4.4): KAZE keypoints (nonlinear diffusion scale space) described by SIFT by
-default, as the paper does, with AKAZE, SIFT and ORB as alternatives. Explicit registries with a
-duplicate-name check; each factory turns plain options into an OpenCV object."""
+default, as the paper does, with AKAZE, SIFT and ORB as alternatives. Two registries
+(slam.registry) by name; each factory turns plain options into an OpenCV object."""
 
 from __future__ import annotations
 
@@ -12,38 +12,46 @@ import cv2
 import numpy as np
 
 from slam.errors import FleetslamError
+from slam.registry import Registry
 
-DETECTORS: dict[str, Callable[[], cv2.Feature2D]] = {}
-DESCRIPTORS: dict[str, Callable[[], cv2.Feature2D]] = {}
-# descriptor name -> OpenCV norm for matching
-DESCRIPTOR_NORMS: dict[str, int] = {}
+DETECTORS: Registry[Callable[[], cv2.Feature2D]] = Registry("detector")
 
 
-def _register(table: dict, name: str, value) -> None:
-    if name in table:
-        raise ValueError(f"{name!r} is already registered")
-    table[name] = value
+@dataclass(frozen=True)
+class Descriptor:
+    """A descriptor: ``factory() -> cv2.Feature2D`` and the OpenCV norm its vectors match by."""
+
+    factory: Callable[[], cv2.Feature2D]
+    norm: int
+
+
+DESCRIPTORS: Registry[Descriptor] = Registry("descriptor")
 
 
 def register_detector(name: str):
     """Decorator adding a detector factory ``() -> cv2.Feature2D`` under ``name``."""
-
-    def add(factory):
-        _register(DETECTORS, name, factory)
-        return factory
-
-    return add
+    return DETECTORS.register(name)
 
 
 def register_descriptor(name: str, norm: int):
     """Decorator adding a descriptor factory under ``name``, matched with OpenCV ``norm``."""
 
     def add(factory):
-        _register(DESCRIPTORS, name, factory)
-        _register(DESCRIPTOR_NORMS, name, norm)
+        DESCRIPTORS.add(name, Descriptor(factory, norm))
         return factory
 
     return add
+
+
+def check_combination(detector: str, descriptor: str) -> None:
+    """Refuse a detector and descriptor pair that cannot work (FleetslamError): both must be
+    registered, and AKAZE descriptors need AKAZE's own keypoints (their class_id and size)."""
+    DETECTORS.lookup(detector)
+    DESCRIPTORS.lookup(descriptor)
+    if descriptor == "akaze" and detector != "akaze":
+        raise FleetslamError(
+            "the akaze descriptor needs akaze keypoints: choose the akaze detector"
+        )
 
 
 @register_detector("kaze")
@@ -86,12 +94,6 @@ def _akaze_descriptor():
     return cv2.AKAZE_create()
 
 
-def _lookup(table: dict, kind: str, name: str):
-    if name not in table:
-        raise FleetslamError(f"unknown {kind} {name!r}; choose one of: {', '.join(sorted(table))}")
-    return table[name]
-
-
 @dataclass
 class Features:
     """Keypoint positions (N, 2) in OpenCV pixel coordinates (x=col, y=row) and descriptors."""
@@ -110,15 +112,12 @@ class FeatureExtractor:
     descriptor (paper 4.2-4.3: KAZE detection, SIFT description)."""
 
     def __init__(self, detector: str = "kaze", descriptor: str = "sift", mask_border: int = 0):
+        check_combination(detector, descriptor)
         self.detector_name, self.descriptor_name = detector, descriptor
-        self.detector = _lookup(DETECTORS, "detector", detector)()
-        same = detector == descriptor
-        self.descriptor = (
-            self.detector if same else _lookup(DESCRIPTORS, "descriptor", descriptor)()
-        )
-        self.norm = _lookup(DESCRIPTOR_NORMS, "descriptor", descriptor)
-        if descriptor == "akaze" and detector != "akaze":
-            raise FleetslamError("the akaze descriptor needs akaze keypoints: use --detector akaze")
+        self.detector = DETECTORS.lookup(detector)()
+        kind = DESCRIPTORS.lookup(descriptor)
+        self.descriptor = self.detector if detector == descriptor else kind.factory()
+        self.norm = kind.norm
 
     def extract(self, image: np.ndarray, mask: np.ndarray | None = None) -> Features:
         """Features of a uint8 image; ``mask`` (uint8, nonzero = allowed) limits detection."""

@@ -17,9 +17,9 @@ confidence), which ``MergeResult.reference`` then names, and the requested refer
 unmerged; ``keep_reference=True`` always fuses the reference's component instead.
 
 Matching. The paper matches descriptors by brute force (3.1, step 3); with the feature method
-the graph does the same by default (``BRUTE_FORCE``: mutual nearest neighbours, no ratio test).
-On our synthetic maps it gives more matches and inliers than the ratio test; any option given
-overrides it.
+the graph does the same by default (``merge.feature.BRUTE_FORCE``: mutual nearest neighbours,
+no ratio test). On our synthetic maps it gives more matches and inliers than the ratio test; a
+``ratio`` or ``cross_check`` given overrides it.
 
 Robots joining late and leaving (the paper's section 3.1 incremental updates, "allows dynamic
 addition or removal of robots"): ``TopologyGraph`` keeps pair results cached by map version, so a
@@ -35,21 +35,24 @@ from dataclasses import dataclass, replace
 import networkx as nx
 import numpy as np
 
+from merge.feature import FeatureOptions, brute_force
 from merge.fusion import fuse_maps
+from merge.methods import options_of
 from merge.methods import pair_method as lookup_pair_method
 from merge.result import MapPlacement, MergeResult, PairResult, Similarity2D
 from slam.errors import FleetslamError
 from slam.occupancy_map import OccupancyMap
 
-BRUTE_FORCE = {"cross_check": True, "ratio": 1.0}
-
 
 def matching_options(pair_method, options: dict) -> dict:
-    """``options`` for the pair method, with brute-force matching (``BRUTE_FORCE``) as default
-    when the method is "feature" (image-stitching paper 3.1, step 3)."""
-    if pair_method == "feature":
-        return {**BRUTE_FORCE, **options}
-    return dict(options)
+    """The keyword ``options`` for the pair method; for "feature", one ``options`` dataclass
+    with brute-force matching (``merge.feature.BRUTE_FORCE``) unless ``ratio`` or
+    ``cross_check`` is chosen (image-stitching paper 3.1, step 3)."""
+    if pair_method != "feature":
+        return dict(options)
+    given = dict(options)
+    base = given.pop("options", None)
+    return {"options": brute_force(options_of(FeatureOptions, base, given, "feature"))}
 
 
 def map_version(grid: OccupancyMap) -> str:

@@ -52,11 +52,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from merge.methods import register_pair_method
+from merge.methods import options_of, register_pair_method
 from merge.result import PairResult, Similarity2D, confidence
-from merge.verification import verify
+from merge.verification import MIN_ACCEPTANCE, MIN_INLIERS, verify
 from slam.errors import FleetslamError
 from slam.occupancy_map import OccupancyMap
+from slam.registry import one_of
 
 # ---- pure mathematics on occupied pixels ----------------------------------------------------
 
@@ -274,35 +275,51 @@ def overlap_counts(
 # ---- the pair method ---------------------------------------------------------------------------
 
 
-@register_pair_method("histogram")
+@dataclass(frozen=True)
+class HistogramOptions:
+    """The options of the histogram pair method: Algorithm 1's bin width ``p`` (pixels), WOI
+    threshold ``delta`` (fraction of the largest bin), rotation stopping threshold
+    ``eps_theta_deg`` (degrees), ``iter_max``, ``regression`` ("ols" or "tls"), ``normalize``
+    and ``subpixel`` (see ``histogram_align``), and the shared verification's thresholds.
+    The maps are complete maps of one place (the paper's assumption), so nearly all walls must
+    coincide: ``min_wall_agreement`` 0.95 (on real maps turned and resampled, agreement >= 0.95
+    went with errors <= 2 cells, <= 0.90 with >= 4 cells; the acceptance index alone, dominated
+    by agreeing free cells, stayed >= 0.94 for transforms tens of cells off)."""
+
+    p: int = 1
+    delta: float = 0.05
+    eps_theta_deg: float = 0.05
+    iter_max: int = 30
+    regression: str = "ols"
+    normalize: bool = True
+    subpixel: bool = True
+    min_inliers: int = MIN_INLIERS
+    min_acceptance: float = MIN_ACCEPTANCE
+    min_wall_agreement: float = 0.95
+
+    def __post_init__(self):
+        one_of(self.regression, ("ols", "tls"), "regression")
+
+
+@register_pair_method("histogram", HistogramOptions)
 def histogram_pair(
     a: OccupancyMap,
     b: OccupancyMap,
     name_a: str = "a",
     name_b: str = "b",
-    p: int = 1,
-    delta: float = 0.05,
-    eps_theta_deg: float = 0.05,
-    iter_max: int = 30,
-    regression: str = "ols",
-    normalize: bool = True,
-    subpixel: bool = True,
-    min_inliers: int = 8,
-    min_acceptance: float = 0.85,
-    min_wall_agreement: float = 0.95,
-    **_ignored,
+    rng: np.random.Generator | None = None,
+    options: HistogramOptions | None = None,
+    **given: object,
 ) -> PairResult:
     """Pair method "histogram": b's frame -> a's frame by Algorithm 1 of the histogram map
     fusion paper with a as the base map M_b, on both maps resampled to the coarser resolution
     (the paper's same-scale assumption), then the shared verification (acceptance index,
-    feature-based merging paper 4.7.1). ``matches`` counts b's occupied pixels and ``inliers``
-    those within one pixel of an occupied pixel of a after the transform, so the confidence
-    c = inliers / (8 + 0.3 matches) is >= 1 when about a third of b's walls land on a's walls.
-    The maps are complete maps of one place (the paper's assumption), so nearly all walls must
-    coincide: the shared verification runs with ``min_wall_agreement`` 0.95 (on real maps
-    turned and resampled, agreement >= 0.95 went with errors <= 2 cells, <= 0.90 with >= 4
-    cells; the acceptance index alone, dominated by agreeing free cells, stayed >= 0.94 for
-    transforms tens of cells off)."""
+    feature-based merging paper 4.7.1). ``options`` (default ``HistogramOptions()``) with the
+    ``given`` keywords replacing fields; ``rng`` is not used (the method is deterministic).
+    ``matches`` counts b's occupied pixels and ``inliers`` those within one pixel of an
+    occupied pixel of a after the transform, so the confidence c = inliers / (8 + 0.3 matches)
+    is >= 1 when about a third of b's walls land on a's walls."""
+    o = options_of(HistogramOptions, options, given, "histogram")
     t0 = time.perf_counter()
     pixel_size = max(a.resolution, b.resolution)
     pa, pb = occupied_centres(a), occupied_centres(b)
@@ -319,13 +336,13 @@ def histogram_pair(
         pa,
         pb,
         pixel_size,
-        p=p,
-        delta=delta,
-        eps_theta=np.radians(eps_theta_deg),
-        iter_max=iter_max,
-        regression=regression,
-        normalize=normalize,
-        subpixel=subpixel,
+        p=o.p,
+        delta=o.delta,
+        eps_theta=np.radians(o.eps_theta_deg),
+        iter_max=o.iter_max,
+        regression=o.regression,
+        normalize=o.normalize,
+        subpixel=o.subpixel,
     )
     t1 = time.perf_counter()
     matches, inliers = overlap_counts(pa, found.transform.apply(pb), pixel_size)
@@ -334,9 +351,9 @@ def histogram_pair(
         b,
         found.transform,
         inliers,
-        min_inliers=min_inliers,
-        min_acceptance=min_acceptance,
-        min_wall_agreement=min_wall_agreement,
+        min_inliers=o.min_inliers,
+        min_acceptance=o.min_acceptance,
+        min_wall_agreement=o.min_wall_agreement,
     )
     return PairResult(
         name_a,

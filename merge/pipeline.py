@@ -10,34 +10,19 @@ from pathlib import Path
 
 import numpy as np
 
-from merge.estimation import ESTIMATORS, MODELS
-from merge.features import DESCRIPTORS, DETECTORS, FeatureExtractor
 from merge.fusion import fuse_maps, global_frame
 from merge.graph import matching_options
 from merge.methods import pair_method
+from merge.options import MergeOptions
 from merge.result import MapPlacement, MergeResult, PairResult, Similarity2D
 from slam.errors import FleetslamError
-from slam.inputs import number
 from slam.map_server import read_map, write_map
 from slam.occupancy_map import OccupancyMap, check_grid_size
 from slam.output import OutputFolder, prepare_out_dir
 
-TOPOLOGIES = ("auto", "star", "graph")
-FUSIONS = ("bayes", "max")
 # Maps narrower than this (cells) give no features to match, and OpenCV's detectors can fail
 # on them (AKAZE on a one-row image corrupts memory): such a pair is rejected with a reason.
 MIN_MATCH_CELLS = 4
-# the merge_maps arguments check_merge_options checks
-MERGE_CHOICES = (
-    "method",
-    "detector",
-    "descriptor",
-    "estimator",
-    "model",
-    "topology",
-    "fusion",
-    "resolution",
-)
 
 
 def place_maps(
@@ -74,39 +59,6 @@ def place_maps(
                 last_reason[j] = f"against {names[i]}: {pair.reason}"
     reasons = {j: last_reason.get(j, "not matched") for j in range(len(maps)) if j not in placed}
     return placed, pairs, reasons
-
-
-def choice(value, known, what: str) -> str:
-    """``value`` if it is one of ``known`` (names), else FleetslamError listing them."""
-    if not isinstance(value, str) or value not in known:
-        raise FleetslamError(f"unknown {what} {value!r}; choose one of: {', '.join(sorted(known))}")
-    return value
-
-
-def check_merge_options(
-    method: str = "feature",
-    detector: str = "kaze",
-    descriptor: str = "sift",
-    estimator: str = "msac",
-    model: str = "rigid",
-    topology: str = "auto",
-    fusion: str = "bayes",
-    resolution: float | None = None,
-) -> float | None:
-    """Check every name and number of a merge before any work (FleetslamError listing the known
-    names, or naming the bad number); returns ``resolution`` (metres per cell) as a float."""
-    pair_method(method)
-    choice(detector, DETECTORS, "detector")
-    choice(descriptor, DESCRIPTORS, "descriptor")
-    choice(estimator, ESTIMATORS, "estimator")
-    choice(model, MODELS, "model")
-    choice(topology, TOPOLOGIES, "topology")
-    choice(fusion, FUSIONS, "fusion")
-    if method == "feature":
-        FeatureExtractor(detector, descriptor)  # refuses combinations that cannot work
-    if resolution is None:
-        return None
-    return number(resolution, "--resolution", 0, low_open=True, unit=" metres per cell")
 
 
 def check_global_size(grid: OccupancyMap, resolution: float, what: str = "--resolution") -> None:
@@ -149,68 +101,53 @@ def refuse_small_maps(fn: Callable, method: str) -> Callable:
 def merge_maps(
     maps: Sequence[OccupancyMap],
     names: Sequence[str],
-    method: str = "feature",
-    detector: str = "kaze",
-    descriptor: str = "sift",
-    estimator: str = "msac",
-    model: str = "rigid",
-    resolution: float | None = None,
+    options: MergeOptions | None = None,
     rng: np.random.Generator | None = None,
     files: Sequence[str | None] | None = None,
-    fusion: str = "bayes",
-    topology: str = "auto",
-    **options,
+    **given,
 ) -> MergeResult:
-    """Merge ``maps`` into the frame of the first one. ``topology="star"``: each map is matched
-    by the pair method ``method`` against the reference, and failing that against maps already
-    placed (transforms compose along the chain). ``"graph"``: every pair is matched and maps are
-    placed along the maximum spanning tree of the matching topology graph (merge.graph).
-    ``"auto"``: the graph for three maps or more. Accepted maps are fused (log-odds, order
-    independent; ``fusion="max"`` composites) into a global grid of ``resolution`` metres per
-    cell (default: the finest merged map). Extra ``options`` go to the pair method (and
-    ``min_confidence`` to the graph: edge when c = inliers / (8 + 0.3 matches) >= it, default
-    0 = every verified pair). Transforms are metric, map frame -> global frame."""
+    """Merge ``maps`` into the frame of the first one as ``options`` say (``MergeOptions``; the
+    ``given`` keywords replace its fields or, if none, the pair method's options). Topology
+    "star": each map is matched by the pair method against the reference, and failing that
+    against maps already placed (transforms compose along the chain). "graph": every pair is
+    matched and maps are placed along the maximum spanning tree of the matching topology graph
+    (merge.graph), an edge when c = inliers / (8 + 0.3 matches) >= ``min_confidence``.
+    Accepted maps are fused (log-odds, order independent; fusion "max" composites) into a
+    global grid. Transforms are metric, map frame -> global frame."""
     if len(maps) == 0:
         raise FleetslamError("give at least one map to merge")
     if len(names) != len(maps) or len(set(names)) != len(names):
         raise FleetslamError("give every map one distinct name")
-    resolution = check_merge_options(
-        method, detector, descriptor, estimator, model, topology, fusion, resolution
-    )
+    options = MergeOptions.of(options, **given)
+    resolution, fusion = options.resolution, options.fusion
     if resolution is not None:
         check_global_size(maps[0], resolution)
     rng = np.random.default_rng() if rng is None else rng
     files = list(files) if files is not None else [None] * len(maps)
-    fn = refuse_small_maps(pair_method(method), method)
-    settings = dict(detector=detector, descriptor=descriptor, estimator=estimator, model=model)
+    fn = refuse_small_maps(pair_method(options.method), options.method)
+    pair = options.pair_keywords()
 
     def match(i: int, j: int) -> PairResult:
-        return fn(
-            maps[i], maps[j], name_a=names[i], name_b=names[j], rng=rng, **settings, **options
-        )
+        return fn(maps[i], maps[j], name_a=names[i], name_b=names[j], rng=rng, **pair)
 
-    if topology == "graph" or (topology == "auto" and len(maps) >= 3):
+    if options.topology == "graph" or (options.topology == "auto" and len(maps) >= 3):
         from merge.graph import merge_by_graph
 
         def fuse(ms, ts, res):
             return checked_fuse(ms, ts, res, fusion)
 
-        # the paper's edge rule c >= 1 assumes strict ratio-tested matches; our pair methods
-        # verify every merge on the maps themselves, so accepted pairs are edges by default
-        options.setdefault("min_confidence", 0.0)
         # the graph is given the guarded callable, so the method's own matching options
         # (brute force for "feature") are applied here, by name
-        min_confidence = options.pop("min_confidence")
         return merge_by_graph(
             maps,
             names,
             pair_method=fn,
-            min_confidence=min_confidence,
+            min_confidence=options.min_confidence,
             files=files,
             rng=rng,
             resolution=resolution,
             fuse=fuse,
-            **matching_options(method, {**settings, **options}),
+            **matching_options(options.method, pair),
         )
     placed, pairs, reasons = place_maps(maps, names, match)
     placements = [
@@ -236,23 +173,28 @@ def map_names(paths: Sequence[str | Path]) -> list[str]:
 
 
 def merge_files(
-    paths: Sequence[str | Path], out_dir: str | Path, seed: int | None = 0, **kwargs
+    paths: Sequence[str | Path],
+    out_dir: str | Path,
+    seed: int | None = 0,
+    options: MergeOptions | None = None,
+    **given,
 ) -> MergeResult:
-    """Read map_server maps, merge them (``merge_maps``; the first is the reference) and write
-    ``out_dir/global.yaml`` + ``global.pgm`` and ``out_dir/merge.json`` (strict JSON).
-    FleetslamError, before any matching, for unknown names, a bad ``resolution``, an ``out_dir``
-    that cannot be used, and an unreadable or invalid map file."""
+    """Read map_server maps, merge them (``merge_maps`` with ``options`` and the ``given``
+    keywords; the first map is the reference) and write ``out_dir/global.yaml`` +
+    ``global.pgm`` and ``out_dir/merge.json`` (strict JSON). FleetslamError, before any
+    matching, for unknown names or options, a bad ``resolution``, an ``out_dir`` that cannot be
+    used, and an unreadable or invalid map file."""
     if len(paths) < 2:
         raise FleetslamError("give at least two map YAML files to merge")
-    check_merge_options(**{k: v for k, v in kwargs.items() if k in MERGE_CHOICES})
+    options = MergeOptions.of(options, **given)
     out = OutputFolder(prepare_out_dir(out_dir))
     maps = [read_map(p) for p in paths]
     result = merge_maps(
         maps,
         map_names(paths),
+        options,
         rng=np.random.default_rng(seed),
         files=[str(p) for p in paths],
-        **kwargs,
     )
     write_map(result.global_map, out.path("global.yaml"))
     out.write_json(result.to_json(), "merge.json", indent=1)

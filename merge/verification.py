@@ -14,6 +14,11 @@ from merge.occupancy_image import resample_matrix
 from merge.result import Similarity2D
 from slam.occupancy_map import OccupancyMap
 
+# The one source of the two thresholds of the paper's verification (4.7.1), for every pair
+# method: the values the feature method, and so every run's merger, has always used.
+MIN_INLIERS = 6  # inliers: well over the two correspondences of a minimal sample
+MIN_ACCEPTANCE = 0.9  # acceptance index omega over the cells known in both maps
+
 
 @dataclass
 class Verdict:
@@ -162,8 +167,8 @@ class PairVerifier:
         a: OccupancyMap,
         b: OccupancyMap,
         pixel_size: float | None = None,
-        min_inliers: int = 8,
-        min_acceptance: float = 0.85,
+        min_inliers: int = MIN_INLIERS,
+        min_acceptance: float = MIN_ACCEPTANCE,
         min_overlap_cells: int = 50,
         tolerance: int = 1,
         min_wall_agreement: float = 0.0,
@@ -266,8 +271,8 @@ def verify(
     transform: Similarity2D | None,
     inliers: int,
     pixel_size: float | None = None,
-    min_inliers: int = 8,
-    min_acceptance: float = 0.85,
+    min_inliers: int = MIN_INLIERS,
+    min_acceptance: float = MIN_ACCEPTANCE,
     min_overlap_cells: int = 50,
     tolerance: int = 1,
     min_wall_agreement: float = 0.0,

@@ -13,7 +13,6 @@ unsimplified path is tried, else the request is rejected.
 
 from __future__ import annotations
 
-import difflib
 import math
 import time
 from dataclasses import dataclass
@@ -98,13 +97,7 @@ def plan_path(
     for invalid arguments.
     """
     t0 = time.perf_counter()
-    kind = _lookup(SPACES, space, "state space")
-    algorithm = _lookup(PLANNERS, planner, "planner")
-    if algorithm.needs_symmetric_space and not kind.symmetric:
-        raise FleetslamError(
-            f"{planner} needs a state space whose motions reverse, not {space}; "
-            "use rrt or rrtconnect with it"
-        )
+    kind = check_planner_space(planner, space)
     start, goal = _pose(start, "start"), _pose(goal, "goal")
     radius, margin, time_limit = check_plan_numbers(radius, margin, time_limit)
     turning_radius = number(turning_radius, "turning radius", 0, MAX_LENGTH_M, True, " m")
@@ -190,12 +183,16 @@ def check_plan_numbers(radius, margin, time_limit) -> tuple[float, float, float]
     )
 
 
-def _lookup(registry: dict, name: str, what: str):
-    if name not in registry:
-        near = difflib.get_close_matches(str(name), list(registry), n=1)
-        hint = f"; did you mean {near[0]!r}?" if near else ""
-        raise FleetslamError(f"unknown {what} {name!r} (choose {', '.join(registry)}){hint}")
-    return registry[name]
+def check_planner_space(planner: str, space: str) -> SpaceKind:
+    """The state space ``space`` after checking that both names are registered and that the
+    planner works in that space (FleetslamError, exit 2, otherwise)."""
+    kind = SPACES.lookup(space)
+    if PLANNERS.lookup(planner).needs_symmetric_space and not kind.symmetric:
+        raise FleetslamError(
+            f"{planner} needs a state space whose motions reverse, not {space}; "
+            "use rrt or rrtconnect with it"
+        )
+    return kind
 
 
 def _pose(value, name: str) -> tuple[float, ...]:

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import ompl.geometric as og
 
+from slam.registry import Registry
+
 
 @dataclass(frozen=True)
 class PlannerKind:
@@ -22,15 +24,12 @@ class PlannerKind:
     needs_symmetric_space: bool = False  # rewiring assumes d(a, b) == d(b, a)
 
 
-PLANNERS: dict[str, PlannerKind] = {}
+PLANNERS: Registry[PlannerKind] = Registry("planner")
 
 
 def register_planner(kind: PlannerKind) -> PlannerKind:
     """Add a planner to ``PLANNERS``; each name only once."""
-    if kind.name in PLANNERS:
-        raise ValueError(f"planner {kind.name!r} is already registered")
-    PLANNERS[kind.name] = kind
-    return kind
+    return PLANNERS.add(kind.name, kind)
 
 
 register_planner(PlannerKind("rrt", og.RRT))

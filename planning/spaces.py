@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import ompl.base as ob
 
+from slam.registry import Registry
+
 # Quanser QCar (../shared/DESIGN.md, hardware facts).
 QCAR_WHEELBASE_M = 0.256
 QCAR_MAX_STEER_RAD = 0.6
@@ -52,15 +54,12 @@ def _set_se2(state, pose):
     state.setYaw(float(pose[2]) if len(pose) > 2 else 0.0)
 
 
-SPACES: dict[str, SpaceKind] = {}
+SPACES: Registry[SpaceKind] = Registry("state space")
 
 
 def register_space(kind: SpaceKind) -> SpaceKind:
     """Add a state space kind to ``SPACES``; a name may be registered once."""
-    if kind.name in SPACES:
-        raise ValueError(f"state space {kind.name!r} is already registered")
-    SPACES[kind.name] = kind
-    return kind
+    return SPACES.add(kind.name, kind)
 
 
 register_space(

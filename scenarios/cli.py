@@ -284,10 +284,19 @@ def merge_command(
     maps: list[str] = typer.Argument(..., help="map_server YAML files; the first is the reference"),
     out: str = typer.Option(..., "--out", help="folder for global.yaml, global.pgm, merge.json"),
     method: str = typer.Option("feature", help="pair method: feature, histogram or baseline"),
-    detector: str = typer.Option("kaze", help="keypoint detector: kaze, akaze, sift, orb"),
-    descriptor: str = typer.Option("sift", help="descriptor: sift, kaze, orb, akaze"),
-    estimator: str = typer.Option("msac", help="robust estimator: msac or ransac"),
-    model: str = typer.Option("rigid", help="rigid (scale from the YAMLs) or similarity"),
+    detector: str = typer.Option(None, help="feature method: kaze (default), akaze, sift, orb"),
+    descriptor: str = typer.Option(None, help="feature method: sift (default), kaze, orb, akaze"),
+    estimator: str = typer.Option(None, help="feature method: msac (default) or ransac"),
+    model: str = typer.Option(
+        None, help="feature method: rigid (default; scale from the YAMLs) or similarity"
+    ),
+    option: list[str] = typer.Option(
+        [],
+        "--option",
+        "-o",
+        help="a further option of the pair method as KEY=VALUE, e.g. -o ratio=0.8 "
+        "(repeatable; see FeatureOptions, HistogramOptions, BaselineOptions)",
+    ),
     resolution: float = typer.Option(
         None,
         parser=number("--resolution", 0.001, 10.0, unit=" m per cell"),
@@ -301,21 +310,15 @@ def merge_command(
 ) -> None:
     """Merge occupancy maps into the first map's frame; writes the fused map and merge.json."""
     from merge.pipeline import merge_files
+    from scenarios.schema import key_values, merge_settings
 
+    named = dict(detector=detector, descriptor=descriptor, estimator=estimator, model=model)
     with reported():
+        # every option is checked here, before the output folder exists or a map is read
+        given = {k: v for k, v in named.items() if v is not None} | key_values(option)
+        options = merge_settings(method, topology, resolution, given)
         with new_out_dir(Path(out)):
-            result = merge_files(
-                maps,
-                out,
-                seed=seed,
-                method=method,
-                detector=detector,
-                descriptor=descriptor,
-                estimator=estimator,
-                model=model,
-                resolution=resolution,
-                topology=topology,
-            )
+            result = merge_files(maps, out, seed=seed, options=options)
     merged = ", ".join(result.merged)
     typer.echo(f"merged {len(result.merged)}/{len(result.maps)} maps ({merged}) into {out}")
     for m in result.maps:

@@ -27,18 +27,10 @@ from slam.occupancy_map import OccupancyMap
 
 
 def merge_options(spec: MergeSpec) -> dict:
-    """merge_maps keyword arguments from the scenario's merge entry (``graph`` is the feature
-    method placed along the matching topology graph)."""
-    method, topology = ("feature", "graph") if spec.method == "graph" else (spec.method, "auto")
-    return dict(
-        method=method,
-        topology=topology,
-        detector=spec.detector,
-        descriptor=spec.descriptor,
-        estimator=spec.estimator,
-        model=spec.model,
-        resolution=spec.resolution,
-    )
+    """The merge_maps keyword arguments of the scenario's merge entry: one ``options``, the
+    typed ``merge.options.MergeOptions`` (pair method, its options, topology, resolution)
+    checked when the scenario loaded."""
+    return dict(options=spec.merge_options())
 
 
 def _ignore_interrupts() -> None:

@@ -327,7 +327,11 @@ class Runner:
             car = self.sim.cars[self.planner.spec.robot]
             metrics["plan"] = self.planner.metrics(car.true_pose, car.collisions)
         if self.merger is not None:
-            metrics["merge"] = self.scoring.metrics(self.scenario.merge.method, raster)
+            spec = self.scenario.merge
+            metrics["merge"] = {
+                **self.scoring.metrics(spec.method, raster),
+                "topology": spec.topology,
+            }
         return metrics
 
     def write_metrics(self, metrics: dict) -> None:

@@ -8,16 +8,28 @@ from __future__ import annotations
 
 import difflib
 import re
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    TypeAdapter,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
-from merge.features import DESCRIPTORS, DETECTORS
+from merge.methods import options_of, pair_method_kind
+from merge.options import TOPOLOGIES, MergeOptions
 from sim.floorplans import FLOORPLANS
 from slam.errors import FleetslamError
 from slam.occupancy_map import check_grid_size
+from slam.registry import one_of
 
 # Upper bounds where an unbounded value means an endless or impossible run
 MAX_DURATION = 36_000.0  # simulated s (ten hours)
@@ -64,7 +76,7 @@ class WorldSpec(Strict):
     @field_validator("floorplan")
     @classmethod
     def known_floorplan(cls, v):
-        return None if v is None else known_name(v, FLOORPLANS, "floor plan")
+        return None if v is None else as_value_error(one_of, v, FLOORPLANS, "floor plan")
 
 
 class LidarSpec(Strict):
@@ -168,35 +180,88 @@ class RobotSpec(Strict):
 
 
 class MergeSpec(Strict):
-    method: Literal["feature", "histogram", "graph"] = "feature"
+    """The central merger (merge.pipeline.MergeOptions): every ``every`` simulated seconds it
+    registers the cars' maps pairwise with the pair ``method`` (a registered name,
+    merge.methods) and places them along the ``topology`` (star, graph, or auto: the graph for
+    three maps or more) into a global map of ``resolution`` m/cell (default: the finest map's).
+    ``detector``, ``descriptor``, ``estimator`` and ``model`` are options of the feature
+    method, ``options`` any further options of the pair method (merge.feature.FeatureOptions,
+    merge.histogram.HistogramOptions, ...): an option the method does not take is refused
+    with "did you mean". ``method: graph`` is read as the deprecated spelling of
+    ``method: feature, topology: graph``."""
+
+    method: str = "feature"
+    topology: str = "auto"
     every: float = Field(10.0, ge=0.5, le=MAX_DURATION)
-    detector: str = "kaze"
-    descriptor: str = "sift"
-    estimator: Literal["msac", "ransac"] = "msac"
-    model: Literal["rigid", "similarity"] = "rigid"
+    detector: str | None = None
+    descriptor: str | None = None
+    estimator: str | None = None
+    model: str | None = None
+    options: dict[str, Any] = Field(default_factory=dict)
     resolution: float | None = Field(None, ge=0.005, le=5.0)  # m/cell of the global map
 
-    @field_validator("detector")
+    @model_validator(mode="before")
     @classmethod
-    def known_detector(cls, v):
-        return known_name(v, DETECTORS, "detector")
+    def graph_is_a_topology(cls, raw):
+        # before issue 11 the matching graph was a third "method"; old files keep loading
+        if isinstance(raw, dict) and raw.get("method") == "graph":
+            if raw.get("topology", "graph") != "graph":
+                raise ValueError(
+                    "method: graph means topology: graph; give method: feature with a topology"
+                )
+            raw = {**raw, "method": "feature", "topology": "graph"}
+        return raw
 
-    @field_validator("descriptor")
+    @field_validator("method")
     @classmethod
-    def known_descriptor(cls, v):
-        return known_name(v, DESCRIPTORS, "descriptor")
+    def known_method(cls, v):
+        as_value_error(pair_method_kind, v)
+        return v
+
+    @field_validator("topology")
+    @classmethod
+    def known_topology(cls, v):
+        return as_value_error(one_of, v, TOPOLOGIES, "topology")
+
+    @model_validator(mode="after")
+    def options_taken(self):
+        as_value_error(self.merge_options)
+        return self
+
+    def merge_options(self) -> MergeOptions:
+        """The checked options of the merger (FleetslamError for an option the method does
+        not take, or a value of the wrong type)."""
+        named = dict(
+            detector=self.detector,
+            descriptor=self.descriptor,
+            estimator=self.estimator,
+            model=self.model,
+        )
+        given = {k: v for k, v in named.items() if v is not None} | self.options
+        return merge_settings(self.method, self.topology, self.resolution, given)
 
 
 class PlanSpec(Strict):
+    """A plan for car ``robot`` to ``goal`` (x, y[, yaw], world frame: metres, radians) from
+    where the car is, by OMPL ``planner`` in state ``space`` (registered names, planning/)
+    for a disk of ``radius`` m within ``time`` s, driven at ``speed`` m/s."""
+
     robot: str
     goal: tuple[float, float] | tuple[float, float, float]
-    start: tuple[float, float] | tuple[float, float, float] | None = None
-    planner: Literal["rrt", "rrtconnect", "rrtstar"] = "rrt"
-    space: Literal["r2", "se2", "reeds-shepp", "dubins"] = "r2"
+    planner: str = "rrt"
+    space: str = "r2"
     radius: float = Field(0.3, gt=0, le=5.0)
     time: float = Field(1.0, gt=0, le=600.0)
     speed: Speed = 0.6
     after: Seconds | None = None  # s; default: once the car's own route is done
+
+    @model_validator(mode="after")
+    def planner_fits_space(self):
+        # imported here: planning brings OMPL and scipy, which `fleetslam --help` need not load
+        from planning.plan import check_planner_space
+
+        as_value_error(check_planner_space, self.planner, self.space)
+        return self
 
 
 class Scenario(Strict):
@@ -225,13 +290,49 @@ class Scenario(Strict):
         return self
 
 
-def known_name(value: str, table, what: str) -> str:
-    """``value`` if it names an entry of ``table``, else a ValueError with "did you mean"."""
-    if value in table:
-        return value
-    close = difflib.get_close_matches(value, list(table), n=1)
-    hint = f"did you mean '{close[0]}'?" if close else f"known: {', '.join(sorted(table))}"
-    raise ValueError(f"unknown {what} '{value}'; {hint}")
+def as_value_error(check, *args):
+    """``check(*args)``, its FleetslamError turned into the ValueError pydantic reports."""
+    try:
+        return check(*args)
+    except FleetslamError as e:
+        raise ValueError(str(e)) from None
+
+
+def merge_settings(
+    method: str, topology: str, resolution: float | None, given: Mapping[str, Any]
+) -> MergeOptions:
+    """MergeOptions for pair ``method`` along ``topology`` with the pair method's options
+    ``given`` by name (a scenario's merge entry, ``fleetslam merge --option``): each name must
+    be an option of the method ("did you mean" otherwise) and each value of its field's type
+    (numbers given as text are read as numbers). Raises FleetslamError."""
+    kind = pair_method_kind(method)
+    options_of(kind.options, None, given, method)  # unknown names first, with "did you mean"
+    pair = None
+    if kind.options is not None:
+        try:
+            pair = TypeAdapter(kind.options).validate_python(dict(given))
+        except ValidationError as e:
+            err = e.errors()[0]
+            where = ".".join(str(p) for p in err["loc"])
+            raise FleetslamError(
+                f"{method} method option {where}: {err['msg']} (got {err.get('input')!r:.60})"
+            ) from None
+    return MergeOptions(method, pair, topology, resolution=resolution)
+
+
+def key_values(items: list[str]) -> dict:
+    """``--option KEY=VALUE`` items as a dict, each VALUE read as YAML (0.8 a number, true a
+    boolean, [0.1, 0.2] a list, text a string); FleetslamError for an item without "="."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise FleetslamError(f"--option takes KEY=VALUE, e.g. ratio=0.8; got {item!r}")
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            out[key.strip()] = value  # not YAML: the text itself, the type check decides
+    return out
 
 
 def check_against_world(scenario: Scenario, bounds: tuple[float, float, float, float]) -> None:
@@ -261,8 +362,6 @@ def check_against_world(scenario: Scenario, bounds: tuple[float, float, float, f
             check_grid_size(side, side, f"robots.{i}.slam.r = {robot.slam.r:g}")
     if scenario.plan is not None:
         inside(scenario.plan.goal, "plan.goal")
-        if scenario.plan.start is not None:
-            inside(scenario.plan.start, "plan.start")
     if scenario.merge is not None and scenario.merge.resolution is not None:
         cells = (max(width, height) + 2 * reach) / scenario.merge.resolution
         check_grid_size(cells, cells, f"merge.resolution = {scenario.merge.resolution:g}")

@@ -20,4 +20,4 @@ robots:
     start: [2.5, 10.0, 0.0]
     route: [[2.5, 16.5], [15, 16.5], [15, 10.4], [26, 10.4], [25.8, 5.4], [16, 4.9]]
     slam: {r: 25, T: 1.66}
-merge: {method: graph, every: 15}
+merge: {method: feature, topology: graph, every: 15}

@@ -17,7 +17,6 @@ pairs and loop-closure trials with a known truth that the experiments score agai
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +31,7 @@ from scenarios.experiments import (
 )
 from scenarios.experiments.heterogeneous_maps import PAPER_NS, PAPER_SIZE
 from scenarios.experiments.histogram_coverage import PAPER_COVERAGE
-from slam.errors import FleetslamError
+from slam.registry import Registry
 
 __all__ = [
     "EXPERIMENTS",
@@ -59,26 +58,17 @@ class Experiment:
     default_runs: int = 1
 
 
-EXPERIMENTS: dict[str, Experiment] = {}
+EXPERIMENTS: Registry[Experiment] = Registry("experiment")
 
 
 def register(exp: Experiment) -> Experiment:
     """Add an experiment; a duplicate name is a programming error."""
-    if exp.name in EXPERIMENTS:
-        raise ValueError(f"experiment {exp.name!r} is already registered")
-    EXPERIMENTS[exp.name] = exp
-    return exp
+    return EXPERIMENTS.add(exp.name, exp)
 
 
 def experiment_named(name: str) -> Experiment:
     """The registered experiment ``name``; FleetslamError with a did-you-mean otherwise."""
-    if name in EXPERIMENTS:
-        return EXPERIMENTS[name]
-    close = difflib.get_close_matches(name, list(EXPERIMENTS), n=1)
-    hint = f"did you mean {close[0]!r}? " if close else ""
-    raise FleetslamError(
-        f"unknown experiment {name!r}; {hint}choose one of: {', '.join(EXPERIMENTS)}"
-    )
+    return EXPERIMENTS.lookup(name)
 
 
 # --- the built-in experiments, in the order `fleetslam sweep` lists them ----------------------
