@@ -9,11 +9,15 @@ name with ``@register_pair_method("name", OptionsClass)``; ``pair_method(name)``
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
-from slam.errors import FleetslamError
-from slam.registry import Registry, did_you_mean
+import numpy as np
+
+from merge.result import PairEstimate, PairResult
+from slam.errors import PluginError
+from slam.registry import Registry, options_of, plugin_options
 
 
 @dataclass(frozen=True)
@@ -25,7 +29,40 @@ class PairMethod:
     options: type | None = None
 
 
-PAIR_METHODS: Registry[PairMethod] = Registry("merge method")
+def adopt_plugin(name: str, fn) -> PairMethod:
+    """A merge plug-in ``fn(a, b, *, rng, **options) -> PairEstimate`` as a pair method: its
+    options come from its signature (or its declared ``fn.options`` dataclass), its estimate
+    becomes a PairResult, and an exception inside it is a PluginError naming it."""
+    options_type = plugin_options(fn, ("a", "b", "rng"), f"merge method {name!r}")
+
+    def match(a, b, name_a="a", name_b="b", rng=None, options=None, **given):
+        opts = options_of(options_type, options, given, name)
+        rng = np.random.default_rng(0) if rng is None else rng
+        t0 = time.perf_counter()
+        try:
+            estimate = fn(a, b, rng=rng, **dataclasses.asdict(opts))
+        except Exception as e:  # noqa: BLE001 - the user's code: named, not a traceback
+            raise PluginError(f"merge method {name!r} raised {type(e).__name__}: {e}") from e
+        if not isinstance(estimate, PairEstimate):
+            raise PluginError(
+                f"merge method {name!r} returned {type(estimate).__name__}, not a PairEstimate"
+            )
+        accepted = estimate.transform is not None
+        return PairResult(name_a, name_b, estimate.transform, accepted=accepted,
+                          confidence=float(estimate.confidence), method=name,
+                          reason=None if accepted else (estimate.reason or "no merge"),
+                          seconds=time.perf_counter() - t0)  # fmt: skip
+
+    return PairMethod(match, options_type)
+
+
+PAIR_METHODS: Registry[PairMethod] = Registry("merge method", "fleetslam.merge", adopt_plugin)
+
+
+def register_merge(name: str, fn: Callable) -> None:
+    """Register a merge plug-in ``fn(a, b, *, rng, **options) -> PairEstimate`` under ``name``
+    for use in this process (scenario ``merge.method``, ``merge_maps(method=...)``)."""
+    PAIR_METHODS.add(name, adopt_plugin(name, fn), f"register_merge in {fn.__module__}")
 
 
 def register_pair_method(name: str, options: type | None = None):
@@ -48,27 +85,6 @@ def pair_method_kind(name: str) -> PairMethod:
 def pair_method(name: str) -> Callable:
     """The registered pair method function ``name``; FleetslamError listing the choices."""
     return pair_method_kind(name).match
-
-
-def options_of(cls: type | None, options=None, given: Mapping | None = None, method: str = ""):
-    """An instance of the options dataclass ``cls``: ``options`` (default ``cls()``) with the
-    ``given`` keywords replacing its fields. FleetslamError for a keyword that is no field (with
-    "did you mean") and for ``options`` of another type; None when ``cls`` is None and nothing
-    is given (a method without options)."""
-    given = dict(given or {})
-    known = [f.name for f in dataclasses.fields(cls)] if cls is not None else []
-    for key in given:
-        if key not in known:
-            choices = f"its options: {', '.join(known)}" if known else "it takes no options"
-            raise FleetslamError(
-                f"the {method} method takes no option {key!r}; {did_you_mean(key, known)}{choices}"
-            )
-    if cls is None:
-        return None
-    base = cls() if options is None else options
-    if not isinstance(base, cls):
-        raise FleetslamError(f"the {method} method takes {cls.__name__}, not {type(base).__name__}")
-    return dataclasses.replace(base, **given) if given else base
 
 
 def _load_builtin_methods() -> None:

@@ -70,6 +70,17 @@ def confidence(inliers: int, matches: int) -> float:
 
 
 @dataclass
+class PairEstimate:
+    """What a merge plug-in returns for a pair of maps (a, b): ``transform`` maps b's map frame
+    into a's (p_a = s R(theta) p_b + t; metres, radians), or None for "no merge" with the
+    ``reason``; ``confidence`` is the method's own (for the topology graph's edge weights)."""
+
+    transform: Similarity2D | None
+    confidence: float = 0.0
+    reason: str = ""
+
+
+@dataclass
 class PairResult:
     """The outcome of matching map ``b`` against map ``a``: ``transform`` maps b's map frame into
     a's map frame. A rejected pair keeps ``accepted=False`` and a one-line ``reason``."""

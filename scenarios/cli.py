@@ -122,6 +122,10 @@ def run(
         )
         typer.echo(str(out))
         raise typer.Exit(code) from None
+    except FleetslamError as e:  # a plug-in failed mid-run: the folder is written
+        typer.echo(f"error: {e}; the partial run is in {out}", err=True)
+        typer.echo(str(out))
+        raise typer.Exit(e.exit_code) from None
     print_summary(result)
     typer.echo(str(out))
 

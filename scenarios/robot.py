@@ -6,31 +6,17 @@ The simulator hands every lidar turn here; the car's SLAM sees only what a real 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from scenarios.car_slam import CarSlam, make_robot_slam
 from scenarios.faults import CarFaults
 from scenarios.schema import RobotSpec
 from sim.world import SensorFrame
 from slam import se2
-from slam.backend import make_backend
 from slam.evaluation import map_score, trajectory_errors
-from slam.grid_slam import GridSlam, make_grid_slam
 from slam.occupancy_map import OccupancyMap
-
-
-def make_robot_slam(spec: RobotSpec) -> GridSlam | None:
-    """The car's GridSlam at its own r and T (None when the scenario gives it no SLAM)."""
-    if spec.slam is None:
-        return None
-    return make_grid_slam(
-        spec.slam.r,
-        spec.slam.T,
-        backend=make_backend(),
-        sensor_offset=spec.lidar.mount,
-        max_range=spec.lidar.max_range,
-    )
 
 
 @dataclass
@@ -40,7 +26,7 @@ class RobotRun:
 
     name: str
     start_pose: np.ndarray
-    slam: GridSlam | None = None
+    slam: CarSlam | None = None
     stamps: list = field(default_factory=list)
     truth: list = field(default_factory=list)
     odometry: list = field(default_factory=list)
@@ -65,7 +51,8 @@ class RobotRun:
         ranges = self.faults.seen_ranges(stamp, frame.scan.ranges)
         if self.slam is None:
             return False
-        return self.slam.add_scan(stamp, ranges, frame.scan.angles(), frame.odom_pose)
+        scan = frame.scan if ranges is frame.scan.ranges else replace(frame.scan, ranges=ranges)
+        return self.slam.add_scan(stamp, scan, frame.odom_pose)
 
     def publish(self, t: float) -> None:
         """Send the current map towards the merger (lost when the link is down)."""
@@ -128,7 +115,8 @@ class RobotRun:
             "slam_seconds": float(slam.seconds),
             "ate_rmse_m": ate,
             "rpe_m": rpe,
-            "loop_closures": len(slam.loop_closures),
+            "method": slam.method,
+            "loop_closures": None if slam.loop_closures is None else len(slam.loop_closures),
         }
         if truth_raster is not None:
             metrics["map_iou"] = map_score(grid, *truth_raster(grid.resolution), self.start_pose)
@@ -136,6 +124,6 @@ class RobotRun:
 
     def map(self) -> OccupancyMap | None:
         """The car's current SLAM map (its own frame and resolution), or None."""
-        if self.slam is None or self.slam.scans_used == 0:
+        if self.slam is None or self.slam.failure or self.slam.scans_used == 0:
             return None
         return self.slam.map()

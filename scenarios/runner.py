@@ -34,6 +34,7 @@ from sim.drivers import PurePursuit
 from sim.floorplans import rasterize
 from sim.world import SensorFrame
 from slam import se2
+from slam.errors import PluginError
 from slam.map_server import write_map
 from slam.occupancy_map import OccupancyMap
 from slam.output import OutputFolder, prepare_out_dir
@@ -112,6 +113,7 @@ class Runner:
         self.stopwatch = Stopwatch()
         self.planner = PlanStage(scenario.plan, scenario.seed) if scenario.plan else None
         self.wall_seconds = 0.0
+        self.error: str | None = None
         self._raster_cache: dict[float, tuple] = {}
 
     def run(self, progress: Callable[[float, float, float], None] | None = None) -> RunResult:
@@ -124,6 +126,9 @@ class Runner:
             with StopRequest() as stop:
                 self.steps(progress, start, stop)
             interrupted = False
+        except PluginError as e:  # a plug-in failed: the run ends, its folder says why
+            self.error = str(e)
+            raise
         finally:
             with _signals_held():  # a second Ctrl-C must not cut the run folder short
                 if self.merger is not None:
@@ -304,7 +309,9 @@ class Runner:
             "scans": len(robot.stamps),
             **robot.faults.metrics(),
         }
-        if robot.slam is not None and robot.slam.scans_used:
+        if robot.slam is not None and robot.slam.failure:
+            metrics["slam_failure"] = robot.slam.failure  # its outputs are left out
+        elif robot.slam is not None and robot.slam.scans_used:
             metrics.update(robot.slam_metrics(self.truth_raster if score_maps else None))
         return metrics
 
@@ -319,6 +326,7 @@ class Runner:
             "wall_seconds": float(self.wall_seconds),
             "realtime_factor": float(self.realtime_factor()),
             "interrupted": bool(interrupted),
+            **({"error": self.error} if self.error else {}),
             "stage_seconds": dict(self.stopwatch.seconds),
             "robots": {n: self.robot_metrics(r, score_maps) for n, r in self.robots.items()},
             "events": [{"kind": k, "robot": r, "at_s": t} for (k, r), t in self.events.items()],

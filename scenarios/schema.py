@@ -54,6 +54,14 @@ def file_name(value: str, what: str) -> str:
     return value
 
 
+def as_value_error(check, *args):
+    """``check(*args)``, its FleetslamError turned into the ValueError pydantic reports."""
+    try:
+        return check(*args)
+    except FleetslamError as e:
+        raise ValueError(str(e)) from None
+
+
 class Strict(BaseModel):
     # every float in a scenario is finite: NaN and infinity are refused with the field's name
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -107,10 +115,22 @@ class LidarSpec(Strict):
 
 
 class SlamSpec(Strict):
-    """Per-robot SLAM: grid resolution r (cells/m) and scan rate T (Hz) fed to SLAM."""
+    """Per-robot SLAM: the method (the built-in ``grid``, a registered or entry-point name, or
+    ``package.module:Class``), its grid resolution r (cells/m), scan rate T (Hz) and options,
+    checked against the method's signature when the scenario loads."""
 
+    method: str = "grid"
     r: float = Field(20.0, ge=1.0, le=100.0)
     T: float = Field(2.5, ge=0.01, le=100.0)
+    options: dict = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def known_method(self):
+        from slam.methods import SLAM_METHODS, check_options  # the SLAM code only when used
+
+        method = as_value_error(SLAM_METHODS.lookup, self.method)
+        as_value_error(check_options, method, self.method, self.options)
+        return self
 
 
 class CarSpec(Strict):
@@ -156,7 +176,7 @@ class RobotSpec(Strict):
     )
     speed: Speed = 0.8
     lidar: LidarSpec = LidarSpec()
-    slam: SlamSpec | None = SlamSpec()
+    slam: SlamSpec | None = Field(default_factory=SlamSpec)
     car: CarSpec = CarSpec()
     join_at: Seconds = 0.0  # s: parked and silent until then (a late joiner)
     faults: FaultSpec = FaultSpec()
@@ -288,14 +308,6 @@ class Scenario(Strict):
         if self.plan is not None and self.plan.robot not in names:
             raise ValueError(f"plan.robot '{self.plan.robot}' is not one of the robots {names}")
         return self
-
-
-def as_value_error(check, *args):
-    """``check(*args)``, its FleetslamError turned into the ValueError pydantic reports."""
-    try:
-        return check(*args)
-    except FleetslamError as e:
-        raise ValueError(str(e)) from None
 
 
 def merge_settings(

@@ -12,3 +12,11 @@ class FleetslamError(Exception):
     def __init__(self, message: str, exit_code: int = 2):
         super().__init__(message)
         self.exit_code = exit_code
+
+
+class PluginError(FleetslamError):
+    """A plug-in (a user's SLAM or merge method) failed or broke its protocol during a run: the
+    run ends as an interrupted run with the plug-in named, and the CLI exits 4."""
+
+    def __init__(self, message: str):
+        super().__init__(message, exit_code=4)

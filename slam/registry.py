@@ -1,6 +1,12 @@
 """Plug-ins by name: one small registry for detectors, descriptors, estimators, pair methods,
 planners, state spaces and experiments (``sim`` keeps its own: it imports nothing of ours).
 
+A registry may also take plug-ins from outside (SLAM and merge methods): a ``module:attribute``
+name is imported from the current environment, and a plain name is looked up among the entry
+points of the registry's group (``fleetslam.slam``, ``fleetslam.merge``); ``adopt`` turns the
+loaded object into an entry (checking it follows the protocol) and it is registered under the
+name it was asked by.
+
 A ``Registry`` is a dict from name to entry. ``add`` and the ``register`` decorator refuse a
 name given twice (a programming error, ValueError); ``lookup`` turns an unknown name (a user's
 mistake) into one-line FleetslamError that lists the choices and suggests the closest one.
@@ -9,8 +15,12 @@ Plain item assignment still replaces an entry: tests patch one that way.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
-from collections.abc import Callable, Iterable
+import importlib
+import inspect
+from collections.abc import Callable, Iterable, Mapping
+from importlib.metadata import entry_points
 from typing import TypeVar
 
 from slam.errors import FleetslamError
@@ -43,17 +53,23 @@ def one_of(value: object, known: Iterable[str], what: str):
 
 
 class Registry(dict[str, T]):
-    """Entries of one ``kind`` (e.g. "detector") by name, in the order they were added."""
+    """Entries of one ``kind`` (e.g. "detector") by name, in the order they were added; with a
+    ``group``, also plug-ins by ``module:attribute`` or entry point, each passed through
+    ``adopt(name, obj) -> entry`` (which raises FleetslamError for an object that does not
+    follow the protocol)."""
 
-    def __init__(self, kind: str):
+    def __init__(self, kind: str, group: str | None = None,
+                 adopt: Callable[[str, object], T] | None = None):  # fmt: skip
         super().__init__()
-        self.kind = kind
+        self.kind, self.group, self.adopt = kind, group, adopt
+        self.origins: dict[str, str] = {}  # name -> where a plug-in came from
 
-    def add(self, name: str, entry: T) -> T:
+    def add(self, name: str, entry: T, origin: str = "built-in") -> T:
         """Add ``entry`` under ``name`` and return it; ValueError if the name is taken."""
         if name in self:
             raise ValueError(f"{self.kind} {name!r} is already registered")
         self[name] = entry
+        self.origins[name] = origin
         return entry
 
     def register(self, name: str) -> Callable[[T], T]:
@@ -61,11 +77,107 @@ class Registry(dict[str, T]):
         return lambda entry: self.add(name, entry)
 
     def lookup(self, name: object) -> T:
-        """The entry ``name``; FleetslamError with the choices and a "did you mean" if unknown."""
+        """The entry ``name`` (a plug-in is loaded on first use); FleetslamError with the
+        choices and a "did you mean" if it is unknown or cannot be loaded."""
         if isinstance(name, str) and name in self:
             return self[name]
-        raise unknown(self.kind, name, self)
+        if self.group is not None and isinstance(name, str):
+            if ":" in name:
+                return self.add(name, self.adopt(name, import_object(name, self.kind)), name)
+            point = self.entry_points().get(name)
+            if point is not None:
+                origin = f"entry point {point.value} ({self.group})"
+                return self.add(name, self.adopt(name, _load(point, self.kind)), origin)
+        raise unknown(self.kind, name, [*self, *self.entry_points()])
 
     def names(self) -> list[str]:
         """The registered names, in the order they were added."""
         return list(self)
+
+    def entry_points(self) -> dict:
+        """The installed entry points of the group, by name (none without a group)."""
+        if self.group is None:
+            return {}
+        return {p.name: p for p in entry_points(group=self.group)}
+
+
+def import_object(spec: str, kind: str):
+    """The object named by ``"package.module:attribute"``; FleetslamError if it cannot be
+    imported (the message names the module and the import error)."""
+    module, _, attribute = spec.partition(":")
+    if not module or not attribute:
+        raise FleetslamError(f"{kind} {spec!r}: write a plug-in as 'package.module:attribute'")
+    try:
+        obj = importlib.import_module(module)
+    except Exception as e:  # noqa: BLE001 - any failure of the user's module is reported
+        raise FleetslamError(
+            f"{kind} {spec!r}: cannot import {module} ({type(e).__name__}: {e})"
+        ) from None
+    for part in attribute.split("."):
+        if not hasattr(obj, part):
+            raise FleetslamError(f"{kind} {spec!r}: {module} has no attribute {attribute!r}")
+        obj = getattr(obj, part)
+    return obj
+
+
+def _load(point, kind: str):
+    try:
+        return point.load()
+    except Exception as e:  # noqa: BLE001
+        raise FleetslamError(
+            f"{kind} {point.name!r}: cannot load entry point {point.value} "
+            f"({type(e).__name__}: {e})"
+        ) from None
+
+
+def plugin_options(fn: Callable, skip: Iterable[str], kind: str) -> type:
+    """The options dataclass of a plug-in: the one it declares as ``fn.options``, else one made
+    from its signature (every parameter after the protocol's own ``skip``, with its default).
+    FleetslamError if ``fn`` is not callable."""
+    declared = getattr(fn, "options", None)
+    if isinstance(declared, type) and dataclasses.is_dataclass(declared):
+        return declared
+    if not callable(fn):
+        raise FleetslamError(f"{kind}: {fn!r} is not callable")
+    skip = set(skip) | {"self"}
+    fields = []
+    for p in inspect.signature(fn).parameters.values():
+        if p.name in skip or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            continue
+        # a factory: a plug-in's default may be a list or dict, which a dataclass refuses
+        default = (
+            None
+            if p.default is p.empty
+            else dataclasses.field(default_factory=lambda d=p.default: d)
+        )
+        fields.append((p.name, object, default) if default is not None else (p.name, object))
+    required = [f for f in fields if len(f) == 2]
+    return dataclasses.make_dataclass(
+        f"{getattr(fn, '__name__', 'Plugin')}Options", required + [f for f in fields if len(f) == 3]
+    )
+
+
+def options_of(cls: type | None, options=None, given: Mapping | None = None, method: str = ""):
+    """An instance of the options dataclass ``cls``: ``options`` (default ``cls()``) with the
+    ``given`` keywords replacing its fields. FleetslamError for a keyword that is no field (with
+    "did you mean") and for ``options`` of another type; None when ``cls`` is None and nothing
+    is given (a method without options)."""
+    given = dict(given or {})
+    known = [f.name for f in dataclasses.fields(cls)] if cls is not None else []
+    for key in given:
+        if key not in known:
+            choices = f"its options: {', '.join(known)}" if known else "it takes no options"
+            raise FleetslamError(
+                f"the {method} method takes no option {key!r}; {did_you_mean(key, known)}{choices}"
+            )
+    if cls is None:
+        return None
+    if options is None:
+        try:
+            return cls(**given)
+        except TypeError as e:  # a plug-in option without a default was not given
+            raise FleetslamError(f"the {method} method: {e}") from None
+    base = options
+    if not isinstance(base, cls):
+        raise FleetslamError(f"the {method} method takes {cls.__name__}, not {type(base).__name__}")
+    return dataclasses.replace(base, **given) if given else base

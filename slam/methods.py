@@ -1,0 +1,100 @@
+"""SLAM methods a car can run: the built-in grid SLAM and plug-ins, behind one protocol.
+
+A SLAM method is a class built as ``cls(r, T, **options)`` (r cells per metre, T scans per
+second) with
+- ``add_scan(stamp, scan, odometry)``: every scan the car's lidar produces (``scan`` shaped like
+  a ROS LaserScan: ``ranges``, ``angles()``, ``stamp``; sensor frame), with the car's odometry
+  pose (x, y, theta) at ``stamp`` s in its odometry frame; the method applies its own T;
+- ``map() -> OccupancyMap | None``: its map in its own map frame (the car's start pose);
+- ``trajectory() -> (stamps (N,), poses (N, 3))``: its estimate in that frame.
+The testbed passes ``sensor_offset`` (the lidar's mount, x y yaw on the car) and ``max_range``
+(m) when the constructor takes them. Plug-ins come by ``module:attribute``, by entry point
+(group ``fleetslam.slam``) or from ``register_slam``; options are checked against the
+constructor's signature (or a declared ``cls.options`` dataclass) before a run starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from slam.errors import FleetslamError
+from slam.occupancy_map import OccupancyMap
+from slam.registry import Registry, options_of, plugin_options
+
+PROTOCOL = ("add_scan", "map", "trajectory")
+TESTBED_OPTIONS = ("sensor_offset", "max_range")  # given by the testbed when taken
+
+
+class GridSlamMethod:
+    """The built-in grid SLAM (slam.grid_slam) behind the SLAM-method protocol; ``backend`` is
+    'graph' (pose graph with loop closure) or 'none' (front end alone)."""
+
+    def __init__(self, r: float, T: float, sensor_offset=(0.0, 0.0, 0.0),
+                 max_range: float = 12.0, backend: str = "graph"):  # fmt: skip
+        from slam.grid_slam import make_grid_slam  # numba kernels: only when a car uses it
+
+        self.slam = make_grid_slam(
+            r, T, backend=backend, sensor_offset=tuple(sensor_offset), max_range=max_range
+        )
+
+    def add_scan(self, stamp: float, scan, odometry) -> bool:
+        """Offer a scan; True when the grid SLAM used it (1/T s after the last one)."""
+        return self.slam.add_scan(stamp, scan.ranges, scan.angles(), odometry)
+
+    def map(self) -> OccupancyMap | None:
+        return self.slam.map() if self.slam.scans_used else None
+
+    def trajectory(self):
+        return self.slam.trajectory()
+
+    def pose_graph(self):
+        """Nodes (N, 3) and edges (i, j, kind) of its pose graph, map frame."""
+        return self.slam.pose_graph()
+
+    @property
+    def loop_closures(self) -> list:
+        return self.slam.loop_closures
+
+
+@dataclass(frozen=True)
+class SlamMethod:
+    """A SLAM method: its class and the dataclass of the options it takes."""
+
+    cls: type
+    options: type
+
+    def build(self, name: str, r: float, T: float, options: dict, **testbed):
+        """An instance at ``r`` and ``T`` with the user's ``options`` (checked: unknown ones
+        are a FleetslamError with "did you mean") and the ``testbed`` values it takes."""
+        opts = dataclasses.asdict(check_options(self, name, options))
+        taken = {f.name for f in dataclasses.fields(self.options)}
+        given = {k: v for k, v in testbed.items() if k in taken and k not in options}
+        return self.cls(r, T, **{**opts, **given})
+
+
+def check_options(method: SlamMethod, name: str, options: dict):
+    """The method's options dataclass filled with ``options``; FleetslamError naming the
+    first unknown or missing one."""
+    return options_of(method.options, None, options, name)
+
+
+def adopt(name: str, cls) -> SlamMethod:
+    """A SLAM plug-in as a SlamMethod, after checking it follows the protocol."""
+    missing = [m for m in PROTOCOL if not callable(getattr(cls, m, None))]
+    if not isinstance(cls, type) or missing:
+        raise FleetslamError(
+            f"SLAM method {name!r}: {cls!r} does not follow the protocol: a class with "
+            f"{', '.join(PROTOCOL)} (missing: {', '.join(missing) or 'it is not a class'})"
+        )
+    return SlamMethod(cls, plugin_options(cls.__init__, ("r", "T"), f"SLAM method {name!r}"))
+
+
+SLAM_METHODS: Registry[SlamMethod] = Registry("SLAM method", "fleetslam.slam", adopt)
+SLAM_METHODS.add("grid", adopt("grid", GridSlamMethod))
+
+
+def register_slam(name: str, cls: type) -> None:
+    """Register a SLAM plug-in class under ``name`` for use in this process (scenario
+    ``slam.method``)."""
+    SLAM_METHODS.add(name, adopt(name, cls), f"register_slam in {cls.__module__}")
