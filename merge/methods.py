@@ -78,7 +78,7 @@ def register_pair_method(name: str, options: type | None = None):
 
 def pair_method_kind(name: str) -> PairMethod:
     """The registered ``PairMethod`` ``name``; FleetslamError with the choices if unknown."""
-    _load_builtin_methods()
+    load_builtin_methods()
     return PAIR_METHODS.lookup(name)
 
 
@@ -87,7 +87,7 @@ def pair_method(name: str) -> Callable:
     return pair_method_kind(name).match
 
 
-def _load_builtin_methods() -> None:
+def load_builtin_methods() -> None:
     # Importing the modules runs their decorators; modules that do not exist yet are skipped.
     import importlib
 

@@ -130,6 +130,15 @@ def run(
     typer.echo(str(out))
 
 
+@app.command("plugins")
+def list_plugins() -> None:
+    """List the SLAM and merge methods: built-ins and plug-ins, with where they come from."""
+    from scenarios.plugins import available_methods
+
+    for p in available_methods():
+        typer.echo(f"{p.kind:<6} {p.name:<24} {p.origin}")
+
+
 @app.command("scenarios")
 def list_scenarios() -> None:
     """List the built-in scenarios."""

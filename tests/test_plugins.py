@@ -1,0 +1,197 @@
+"""Bring your own algorithm: the public API, SLAM and merge plug-ins (by module:attribute, by
+registration, by an installed entry point), their options checked at load, their failures
+named, and the shipped examples scored like the built-ins."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import fleetslam
+from fleetslam.merge.evaluation import transform_error
+from fleetslam.slam import se2
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.evaluation import ate_rmse
+from fleetslam.slam.trajectory import read_tum
+from tests.merge_testmaps import crop_pose, render, synthetic_floorplan, truth
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLES = REPO / "examples"
+CLI = [sys.executable, "-m", "fleetslam.scenarios"]
+ROOM = [[0, 0, 10, 0], [10, 0, 10, 8], [10, 8, 0, 8], [0, 8, 0, 0], [5, 0, 5, 3]]
+
+
+def test_the_public_api_is_importable_from_fleetslam():
+    for name in ("OccupancyMap", "LaserScan", "Similarity2D", "PairEstimate", "load_scenario",
+                 "run_scenario", "merge_maps", "plan_path", "read_map", "write_map",
+                 "register_slam", "register_merge"):  # fmt: skip
+        assert hasattr(fleetslam, name), name
+
+
+def scenario(slam: dict, duration: float = 20.0, **changes) -> dict:
+    raw = {
+        "name": "plugin_room",
+        "seed": 4,
+        "duration": duration,
+        "world": {"walls": ROOM},
+        "robots": [
+            {"name": "q1", "start": [2.0, 2.0, 0.0], "route": [[8, 6], [2, 6], [8, 2]],
+             "loop_route": True, "slam": slam},
+        ],
+    }  # fmt: skip
+    raw.update(changes)
+    return raw
+
+
+@pytest.fixture
+def dead_reckoning(monkeypatch):
+    monkeypatch.syspath_prepend(str(EXAMPLES / "dead_reckoning"))
+    return "dead_reckoning_slam:DeadReckoning"
+
+
+def test_dead_reckoning_plugin_is_scored_like_the_builtin(tmp_path, dead_reckoning):
+    """Its estimate is the odometry, so its ATE is the odometry's drift, scored by the testbed
+    from the trajectory it reports."""
+    spec = fleetslam.parse_scenario(scenario({"method": dead_reckoning, "r": 10, "T": 2}))
+    result = fleetslam.run_scenario(spec, tmp_path / "run", record=False)
+    m = result.metrics["robots"]["q1"]
+    assert m["method"] == dead_reckoning and m["scans_used"] > 30
+    _, gt = read_tum(tmp_path / "run" / "trajectories" / "q1.gt.tum")
+    _, odom = read_tum(tmp_path / "run" / "trajectories" / "q1.odom.tum")
+    drift = ate_rmse(odom, se2.relative(np.array([2.0, 2.0, 0.0]), gt))
+    assert drift > 0.005
+    assert m["ate_rmse_m"] == pytest.approx(drift, rel=0.25)
+    assert 0.2 < m["map_iou"] <= 1.0  # its map is scored against the truth too
+    assert (tmp_path / "run" / "maps" / "q1.yaml").is_file()
+
+
+def test_a_registered_slam_method_is_found_by_name(tmp_path, dead_reckoning):
+    from dead_reckoning_slam import DeadReckoning
+
+    fleetslam.register_slam("test-dead-reckoning", DeadReckoning)
+    with pytest.raises(ValueError, match="already registered"):
+        fleetslam.register_slam("test-dead-reckoning", DeadReckoning)
+    spec = fleetslam.parse_scenario(scenario({"method": "test-dead-reckoning"}, duration=5))
+    assert fleetslam.run_scenario(spec, tmp_path / "r", record=False).metrics["robots"]["q1"][
+        "scans_used"
+    ]
+
+
+@pytest.mark.parametrize(
+    "slam, message",
+    [
+        ({"method": "no_such_module:Slam"}, "cannot import no_such_module"),
+        ({"method": "tests.failing_plugins:Missing"}, "has no attribute 'Missing'"),
+        ({"method": "tests.failing_plugins:NotASlam"}, "does not follow the protocol"),
+        ({"method": "tests.failing_plugins:ExplodingSlam", "options": {"aftr": 3}},
+         "did you mean 'after'"),
+        ({"method": "grdi"}, "did you mean 'grid'"),
+    ],
+)  # fmt: skip
+def test_bad_plugins_are_one_line_errors_before_the_run(tmp_path, slam, message):
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(scenario(slam)))
+    done = subprocess.run([*CLI, "run", str(path), "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, cwd=REPO)  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], lines
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_plugin_that_raises_mid_run_is_named_and_the_folder_written(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(scenario({"method": "tests.failing_plugins:ExplodingSlam"})))
+    done = subprocess.run([*CLI, "run", str(path), "--no-record", "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, cwd=REPO)  # fmt: skip
+    assert done.returncode == 4, done.stderr
+    assert "Traceback" not in done.stderr
+    assert "ExplodingSlam" in done.stderr and "the plug-in gave up" in done.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["interrupted"] is True and "gave up" in metrics["error"]
+    assert "gave up" in metrics["robots"]["q1"]["slam_failure"]
+
+
+def rotated_pair(seed: int):
+    walls = synthetic_floorplan(np.random.default_rng(seed))
+    rng = np.random.default_rng(seed + 100)
+    pa = crop_pose((10.0, 7.5), (14.0, 11.0), 0.0)
+    pb = crop_pose((12.0, 8.5), (14.0, 11.0), float(rng.uniform(-np.pi, np.pi)))
+    return (
+        render(walls, pa, (14.0, 11.0), 0.05),
+        render(walls, pb, (14.0, 11.0), 0.05),
+        truth(pa, pb),
+    )
+
+
+def test_the_mexplore_example_merges_through_the_testbed(monkeypatch):
+    monkeypatch.syspath_prepend(str(EXAMPLES / "mexplore_merge"))
+    from mexplore_merge import pair
+
+    fleetslam.register_merge("test-mexplore", pair)
+    a, b, true = rotated_pair(3)
+    result = fleetslam.merge_maps([a, b], ["a", "b"], rng=np.random.default_rng(0),
+                                  method="test-mexplore")  # fmt: skip
+    placed = result.maps[1]
+    assert placed.merged, placed.reason
+    err = transform_error(placed.transform, true, b)
+    assert err.rotation_deg < 1.0 and err.translation_m < 0.15
+    with pytest.raises(FleetslamError, match="did you mean 'min_confidence'"):
+        fleetslam.merge_maps([a, b], ["a", "b"], method="test-mexplore", min_confidenc=2)
+
+
+def test_a_merge_plugin_that_breaks_its_protocol_is_named():
+    fleetslam.register_merge("test-broken", lambda a, b, *, rng: "not an estimate")
+    a, b, _ = rotated_pair(4)
+    with pytest.raises(fleetslam.PluginError, match="test-broken.*not a PairEstimate"):
+        fleetslam.merge_maps([a, b], ["a", "b"], method="test-broken")
+
+
+@pytest.fixture(scope="module")
+def installed_examples():
+    """The two examples installed into this venv (as a user would), removed afterwards."""
+    pip = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation"]
+    for name in ("dead_reckoning", "mexplore_merge"):
+        subprocess.run([*pip, "-e", str(EXAMPLES / name)], check=True, capture_output=True)
+    yield
+    subprocess.run([sys.executable, "-m", "pip", "uninstall", "-q", "-y",
+                    "fleetslam-dead-reckoning", "fleetslam-mexplore-merge"], capture_output=True)  # fmt: skip
+
+
+@pytest.mark.slow
+def test_installed_plugins_are_listed_and_work_by_name(tmp_path, installed_examples):
+    listed = subprocess.run([*CLI, "plugins"], capture_output=True, text=True, check=True).stdout
+    assert "dead-reckoning" in listed and "mexplore" in listed and "entry point" in listed
+    path = tmp_path / "s.yaml"
+    raw = scenario({"method": "dead-reckoning", "r": 10, "T": 2}, duration=8)
+    raw["robots"].append({"name": "q2", "start": [8.0, 6.0, 3.14159], "route": [[2, 6], [8, 2]],
+                          "slam": {"r": 20, "T": 2}})  # fmt: skip
+    raw["merge"] = {"method": "mexplore", "every": 4}
+    path.write_text(yaml.safe_dump(raw))
+    done = subprocess.run([*CLI, "run", str(path), "--no-record", "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["robots"]["q1"]["method"] == "dead-reckoning"
+    assert metrics["merge"]["method"] == "mexplore" and metrics["merge"]["merges"] >= 1
+
+
+def test_fleetslam_run_fixture_and_assertion_helpers(fleetslam_run):
+    from fleetslam.testing import assert_ate_below, assert_merged, assert_plan_reached
+
+    result = fleetslam_run(scenario({"r": 10, "T": 2}, duration=6))
+    assert_ate_below(result, 1.0)
+    with pytest.raises(AssertionError, match=r"q1: ATE .* is not below 1e-09 m"):
+        assert_ate_below(result, 1e-9)
+    with pytest.raises(AssertionError, match="no merger"):
+        assert_merged(result)
+    with pytest.raises(AssertionError, match="no plan"):
+        assert_plan_reached(result)
+    shorter = fleetslam_run("loop_qcar", duration=3, slam={"T": 1})
+    assert shorter.metrics["robots"]["qcar1"]["T"] == 1
