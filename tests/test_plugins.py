@@ -160,8 +160,10 @@ def installed_examples():
     for name in ("dead_reckoning", "mexplore_merge"):
         subprocess.run([*pip, "-e", str(EXAMPLES / name)], check=True, capture_output=True)
     yield
-    subprocess.run([sys.executable, "-m", "pip", "uninstall", "-q", "-y",
-                    "fleetslam-dead-reckoning", "fleetslam-mexplore-merge"], capture_output=True)  # fmt: skip
+    names = ["fleetslam-dead-reckoning", "fleetslam-mexplore-merge"]
+    subprocess.run(
+        [sys.executable, "-m", "pip", "uninstall", "-q", "-y", *names], capture_output=True
+    )
 
 
 @pytest.mark.slow
