@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from slam import se2
-from slam.errors import FleetslamError
+from slam.backend import resolve_backend
 from slam.grid import LogOddsGrid
 from slam.occupancy_map import OccupancyMap
 from slam.scan_matcher import CorrelativeScanMatcher, field_for_scan, voxel_filter
@@ -46,6 +46,23 @@ class UsedScan:
     relative: np.ndarray
 
 
+@dataclass(frozen=True)
+class _Prediction:
+    """A step's prediction: robot ``pose`` (map frame), search window half widths
+    ``search_xy`` (m) / ``search_theta`` (rad), the prior's diagonal ``prior_information``
+    (1/m^2, 1/rad^2; None: no prior), and whether odometry ``jump``ed."""
+
+    pose: np.ndarray
+    search_xy: float
+    search_theta: float
+    prior_information: np.ndarray | None
+    jump: bool
+
+
+# information of the first node: the back end anchors node 0 and ignores it
+_ANCHOR_INFORMATION = np.diag([1e6, 1e6, 1e6])
+
+
 @dataclass
 class FrontEndStats:
     """Counters for reports: matches accepted/rejected, odometry jumps, scans without returns."""
@@ -62,7 +79,18 @@ class FrontEndStats:
 class GridSlam:
     """Grid SLAM of one robot; see the module docstring. ``backend`` is an object with the
     ``SlamBackend`` interface (``add_node``, ``poses``, ``changed``, ``loop_closures``,
-    ``edges``); without one the nodes form a sequential chain and are never optimised."""
+    ``edges``); without one the nodes form a sequential chain and are never optimised.
+
+    Tracking constants (their defaults are the values the benchmarks were tuned with): an
+    odometry step is a jump beyond ``max_speed`` (m/s) * dt + ``jump_margin_xy`` (m) or
+    ``max_turn_rate`` (rad/s) * dt + ``jump_margin_theta`` (rad), dt taken as
+    ``repeated_stamp_dt`` (s) when a log repeats a stamp; the search window grows by
+    ``window_growth_xy`` m per m of travel, ``window_growth_theta`` rad per rad of turn and
+    ``window_growth_theta_per_m`` rad per m; the likelihood field reaches
+    ``field_margin_sigmas`` field sigmas beyond the window; with ``odom_sigma`` (sigma_xy m,
+    k_xy m/m, sigma_theta rad, k_theta rad/rad) the heading sigma also grows by
+    ``odom_theta_per_xy`` k_xy rad per m; after ``max_rejections`` failed matches in a row the
+    odometry is accepted with sigmas ``forced_sigma_xy`` (m) / ``forced_sigma_theta`` (rad)."""
 
     def __init__(
         self,
@@ -87,6 +115,16 @@ class GridSlam:
         jump_search_theta: float = np.deg2rad(45.0),
         no_return_range: float | None = None,
         odom_sigma: tuple[float, float, float, float] | None = None,
+        odom_theta_per_xy: float = 0.5,
+        jump_margin_xy: float = 0.5,
+        jump_margin_theta: float = 0.5,
+        repeated_stamp_dt: float = 1.0,
+        window_growth_xy: float = 0.2,
+        window_growth_theta: float = 0.2,
+        window_growth_theta_per_m: float = 0.05,
+        field_margin_sigmas: float = 3.0,
+        forced_sigma_xy: float = 0.1,
+        forced_sigma_theta: float = np.deg2rad(5.0),
     ):
         if not r > 0:
             raise ValueError("r (cells per metre) must be > 0")
@@ -107,6 +145,14 @@ class GridSlam:
         self.jump_search_xy, self.jump_search_theta = jump_search_xy, jump_search_theta
         self.no_return_range = self.max_range if no_return_range is None else no_return_range
         self.odom_sigma = odom_sigma
+        self.odom_theta_per_xy = odom_theta_per_xy
+        self.jump_margin_xy, self.jump_margin_theta = jump_margin_xy, jump_margin_theta
+        self.repeated_stamp_dt = repeated_stamp_dt
+        self.window_growth_xy = window_growth_xy
+        self.window_growth_theta = window_growth_theta
+        self.window_growth_theta_per_m = window_growth_theta_per_m
+        self.field_margin_sigmas = field_margin_sigmas
+        self.forced_sigma_xy, self.forced_sigma_theta = forced_sigma_xy, forced_sigma_theta
         self.grid = LogOddsGrid(1.0 / self.r)
         self.keys: list[KeyScan] = []
         self.node_poses = np.zeros((0, 3))
@@ -147,77 +193,104 @@ class GridSlam:
     def _start(self, stamp, odom, endpoints, hit, points) -> None:
         self._pose = odom.copy()
         if len(points) >= self.min_points:
-            self._add_key(stamp, self._pose, endpoints, hit, points, np.diag([1e6, 1e6, 1e6]))
+            self._add_key(stamp, self._pose, endpoints, hit, points, _ANCHOR_INFORMATION.copy())
         else:
             self.stats.empty += 1
             self.used.append(UsedScan(stamp, -1, self._pose.copy()))
 
     def _track(self, stamp, odom, dt, endpoints, hit, points) -> None:
-        delta = se2.relative(self._last_odom, odom)
-        dt = dt if dt > 0 else 1.0  # logs with coarse stamps (CSAIL) repeat them: assume 1 s
-        jump = (
-            np.hypot(delta[0], delta[1]) > self.max_speed * dt + 0.5
-            or abs(delta[2]) > self.max_turn_rate * dt + 0.5
-        )
-        if jump:
-            # an odometry jump is not motion: search wide around the last estimate instead
-            self.stats.jumps += 1
-            prediction = self._pose.copy()
-            sxy, sth = self.jump_search_xy, self.jump_search_theta
-        else:
-            prediction = se2.compose(self._pose, delta)
-            travel = np.hypot(delta[0], delta[1])
-            sxy = self.matcher.search_xy + 0.2 * travel
-            sth = self.matcher.search_theta + 0.2 * abs(delta[2]) + 0.05 * travel
+        """Predict, match, accept, and make a key scan when the robot has moved enough; a scan
+        that does not become a key scan is recorded relative to the last node."""
+        pred = self._predict(odom, dt)
         if len(points) < self.min_points:
             self.stats.empty += 1
-            self._pose = prediction
+            self._pose = pred.pose
             self._record(stamp)
             return
         if not self.keys:  # nothing seen yet: this scan starts the map where odometry says
-            self._pose = prediction
-            self._add_key(stamp, self._pose, endpoints, hit, points, np.diag([1e6, 1e6, 1e6]))
+            self._pose = pred.pose
+            self._add_key(stamp, self._pose, endpoints, hit, points, _ANCHOR_INFORMATION.copy())
             return
+        information = self._accept(self._match(pred, points), pred)
+        if information is None or not self._moved_enough():
+            self._record(stamp)
+            return
+        self._add_key(stamp, self._pose, endpoints, hit, points, information)
+
+    def _predict(self, odom, dt) -> _Prediction:
+        """The pose predicted from odometry, the search window around it (grown with the motion)
+        and, with ``odom_sigma``, the prior's information. An odometry jump (faster than
+        ``max_speed`` / ``max_turn_rate`` allow, plus the jump margins) is not motion: the
+        prediction stays at the last estimate and the window is the wide jump window."""
+        delta = se2.relative(self._last_odom, odom)
+        dt = dt if dt > 0 else self.repeated_stamp_dt  # coarse stamps (CSAIL) repeat
+        travel = np.hypot(delta[0], delta[1])
+        if (
+            travel > self.max_speed * dt + self.jump_margin_xy
+            or abs(delta[2]) > self.max_turn_rate * dt + self.jump_margin_theta
+        ):
+            self.stats.jumps += 1
+            return _Prediction(
+                self._pose.copy(), self.jump_search_xy, self.jump_search_theta, None, True
+            )
+        sxy = self.matcher.search_xy + self.window_growth_xy * travel
+        sth = (
+            self.matcher.search_theta
+            + self.window_growth_theta * abs(delta[2])
+            + self.window_growth_theta_per_m * travel
+        )
+        prior_info = None
+        if self.odom_sigma is not None:
+            sxy0, kxy, sth0, kth = self.odom_sigma
+            s_xy = sxy0 + kxy * travel
+            s_th = sth0 + kth * abs(delta[2]) + self.odom_theta_per_xy * kxy * travel
+            prior_info = np.array([s_xy**-2, s_xy**-2, s_th**-2])
+        return _Prediction(se2.compose(self._pose, delta), sxy, sth, prior_info, False)
+
+    def _match(self, pred: _Prediction, points):
+        """Scan match against the recent key scans' likelihood field around the prediction."""
         t0 = time.perf_counter()
         field_ = field_for_scan(
             self._reference_points(),
-            prediction,
+            pred.pose,
             points,
             self.match_resolution,
             self.field_sigma,
-            sxy + 3 * self.field_sigma,
+            pred.search_xy + self.field_margin_sigmas * self.field_sigma,
         )
-        prior_info = None
-        if self.odom_sigma is not None and not jump:
-            sxy0, kxy, sth0, kth = self.odom_sigma
-            s_xy = sxy0 + kxy * np.hypot(delta[0], delta[1])
-            s_th = sth0 + kth * abs(delta[2]) + 0.5 * kxy * np.hypot(delta[0], delta[1])
-            prior_info = np.array([s_xy**-2, s_xy**-2, s_th**-2])
-        result = self.matcher.match(field_, points, prediction, sxy, sth, prior_info)
+        result = self.matcher.match(
+            field_, points, pred.pose, pred.search_xy, pred.search_theta, pred.prior_information
+        )
         self.stats.match_seconds.append(time.perf_counter() - t0)
+        return result
+
+    def _accept(self, result, pred: _Prediction) -> np.ndarray | None:
+        """Take a match scoring at least ``min_score`` (its information returned); else never
+        write it into the map: dead-reckon, and only after ``max_rejections`` failures in a row
+        (a new area, not after a jump) accept the odometry with the weak ``forced_sigma_*``
+        information. None: not a key-scan candidate."""
         if result.score >= self.min_score:
             self.stats.matched += 1
             self._rejections = 0
             self._pose = result.pose
-            information = result.information
-        else:
-            # never write a failed match into the map; dead-reckon, and only after several
-            # failures in a row (a new area) accept the odometry with weak information
-            self.stats.rejected += 1
-            self._rejections += 1
-            self._pose = prediction
-            if self._rejections < self.max_rejections or jump:
-                self._record(stamp)
-                return
-            self.stats.forced += 1
-            self._rejections = 0
-            information = np.diag([1.0 / 0.1**2, 1.0 / 0.1**2, 1.0 / np.deg2rad(5.0) ** 2])
+            return result.information
+        self.stats.rejected += 1
+        self._rejections += 1
+        self._pose = pred.pose
+        if self._rejections < self.max_rejections or pred.jump:
+            return None
+        self.stats.forced += 1
+        self._rejections = 0
+        sxy, sth = self.forced_sigma_xy, self.forced_sigma_theta
+        return np.diag([1.0 / sxy**2, 1.0 / sxy**2, 1.0 / sth**2])
+
+    def _moved_enough(self) -> bool:
+        """A key scan needs ``min_travel`` m or ``min_rotation`` rad from the last node."""
         moved = se2.relative(self.node_poses[-1], self._pose)
         if np.hypot(moved[0], moved[1]) < self.min_travel and abs(moved[2]) < self.min_rotation:
             self.stats.still += 1
-            self._record(stamp)
-            return
-        self._add_key(stamp, self._pose, endpoints, hit, points, information)
+            return False
+        return True
 
     # --- key scans, back end, map -------------------------------------------------------------
     def _add_key(self, stamp, pose, endpoints, hit, points, information) -> None:
@@ -342,20 +415,8 @@ class GridSlam:
 def make_grid_slam(r: float, T: float, backend="graph", **opts) -> GridSlam:
     """GridSlam from plain configuration: r cells/m, T Hz, keyword options of GridSlam
     (``sensor_offset``, ``max_range``, ...), matcher options in ``matcher: {...}``. ``backend``
-    is 'graph' (the pose graph with loop closure, ``slam.backend``, default settings), a dict
-    of its settings, None / 'none' (front end alone), or a ready back-end object."""
-    matcher_opts = opts.pop("matcher", None) or {}
-    matcher = CorrelativeScanMatcher(**matcher_opts)
-    if backend is None or (isinstance(backend, str) and backend == "none"):
-        backend = None
-    elif isinstance(backend, str) and backend == "graph":
-        from slam.backend import make_backend
-
-        backend = make_backend()
-    elif isinstance(backend, dict):
-        from slam.backend import make_backend
-
-        backend = make_backend(backend)
-    elif isinstance(backend, str):
-        raise FleetslamError(f"unknown slam back end {backend!r}: use 'graph' or 'none'")
-    return GridSlam(r, T, backend=backend, matcher=matcher, **opts)
+    is what ``slam.backend.resolve_backend`` takes: 'graph' (default settings), a dict of its
+    settings, None / 'none' (front end alone), or a ready back-end object; the pose graph's
+    submaps follow the robot's cell size 1/r unless its settings fix one."""
+    matcher = CorrelativeScanMatcher(**(opts.pop("matcher", None) or {}))
+    return GridSlam(r, T, backend=resolve_backend(backend, 1.0 / r), matcher=matcher, **opts)

@@ -7,8 +7,11 @@ in 2D LIDAR SLAM", ICRA 2016, Sec. V): exhaustive search over a 3D window (x, y,
 by branch and bound over precomputed grids whose cell h holds the maximum of the 2^h x 2^h block
 above it (Sec. V-C, V-D), so a coarse node's score bounds every pose below it. The best discrete
 pose is refined to sub-cell accuracy by Gauss-Newton on the bilinearly interpolated likelihood
-field. A second, exclusion-masked search gives the best *distinct* alternative, whose score ratio
-measures ambiguity (a featureless corridor fits equally well anywhere along itself).
+field. A second, exclusion-masked search gives the best *distinct* alternative, whose score
+ratio measures ambiguity (a featureless corridor fits equally well anywhere along itself).
+The search, refinement and covariance are the shared ``slam.correlative`` core; this module
+holds the submap grids, the window (up to the full circle, clipped to the grid) and the
+two-pass ambiguity test.
 
 Grid convention (internal to this module): ``values[iy, ix]`` covers
 x in [ox + ix*res, ox + (ix+1)*res), y in [oy + iy*res, ...): row 0 is the *bottom* row, unlike
@@ -20,10 +23,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import cv2
-import numba
 import numpy as np
 
-from slam import se2
+from slam import correlative, se2
 
 
 @dataclass(frozen=True)
@@ -98,215 +100,45 @@ def render_submap(
 
 
 def max_pyramid(values: np.ndarray, levels: int) -> tuple[np.ndarray, int]:
-    """Precomputed grids of Hess et al. 2016 Sec. V-C: level h cell (y, x) holds the maximum of
-    the 2^h x 2^h block of the (padded) base grid starting at (y, x). Values in [0, 1] are
-    stored as uint8 (x 255; Cartographer quantises to uint16 the same way) to halve memory
-    traffic. Returns (levels, H', W') uint8 and the padding (cells) added on every side so
-    windows may start off the map."""
+    """Precomputed grids of Hess et al. 2016 Sec. V-C (``correlative.sliding_max_pyramid``):
+    level h cell (y, x) holds the maximum of the 2^h x 2^h block of the (padded) base grid
+    starting at (y, x). Values in [0, 1] are stored as uint8 (x 255; Cartographer quantises to
+    uint16 the same way) to halve memory traffic. Returns (levels, H', W') uint8 and the
+    padding (cells) added on every side so windows may start off the map."""
     pad = 1 << (levels - 1)
     base = np.pad(np.round(np.clip(values, 0.0, 1.0) * 255.0).astype(np.uint8), pad)
-    out = np.empty((levels,) + base.shape, np.uint8)
-    out[0] = base
-    for h in range(1, levels):
-        s = 1 << (h - 1)
-        m = out[h - 1].copy()
-        m[:, :-s] = np.maximum(m[:, :-s], out[h - 1][:, s:])
-        m[:-s, :] = np.maximum(m[:-s, :], m[s:, :])
-        out[h] = m
-    return out, pad
-
-
-@numba.njit(cache=True, nogil=True)
-def _score(grid, cx, cy, k, ox, oy):
-    h, w = grid.shape
-    n = cx.shape[1]
-    s = 0
-    for i in range(n):
-        x = cx[k, i] + ox
-        y = cy[k, i] + oy
-        if 0 <= x < w and 0 <= y < h:
-            s += grid[y, x]
-    return s / (255.0 * n)
-
-
-@numba.njit(cache=True, nogil=True)
-def _branch_and_bound(pyr, cx, cy, wx, wy, min_score, wrap, ek, ex, ey, dk, dxy):
-    """Depth-first branch and bound (Hess et al. 2016 Algorithm 3). Candidates are
-    (angle index, x offset, y offset) in cells; leaves within (dk, dxy) of (ek, ex, ey) are
-    excluded when dk >= 0 (used for the runner-up search). Returns (score, k, ox, oy)."""
-    levels = pyr.shape[0]
-    n_ang = cx.shape[0]
-    top = levels - 1
-    step = 1 << top
-    nxs = (2 * wx) // step + 1
-    nys = (2 * wy) // step + 1
-    n_top = n_ang * nxs * nys
-    cap = n_top + 4 * levels + 4
-    sk = np.empty(cap, np.int64)
-    sx = np.empty(cap, np.int64)
-    sy = np.empty(cap, np.int64)
-    sd = np.empty(cap, np.int64)
-    ss = np.empty(cap, np.float64)
-    # Top level, sorted so that the best candidate is popped first.
-    tk = np.empty(n_top, np.int64)
-    tx = np.empty(n_top, np.int64)
-    ty = np.empty(n_top, np.int64)
-    ts = np.empty(n_top, np.float64)
-    c = 0
-    for k in range(n_ang):
-        for i in range(nxs):
-            for j in range(nys):
-                ox = -wx + i * step
-                oy = -wy + j * step
-                tk[c] = k
-                tx[c] = ox
-                ty[c] = oy
-                ts[c] = _score(pyr[top], cx, cy, k, ox, oy)
-                c += 1
-    order = np.argsort(ts)
-    top_n = 0
-    for idx in order:
-        sk[top_n] = tk[idx]
-        sx[top_n] = tx[idx]
-        sy[top_n] = ty[idx]
-        sd[top_n] = top
-        ss[top_n] = ts[idx]
-        top_n += 1
-    best = min_score
-    bk, bx, by = -1, 0, 0
-    ck = np.empty(4, np.int64)
-    cxo = np.empty(4, np.int64)
-    cyo = np.empty(4, np.int64)
-    cs = np.empty(4, np.float64)
-    while top_n > 0:
-        top_n -= 1
-        k, ox, oy, d, s = sk[top_n], sx[top_n], sy[top_n], sd[top_n], ss[top_n]
-        if s <= best:
-            continue
-        if d == 0:
-            if dk >= 0:
-                dd = abs(k - ek)
-                if wrap:
-                    dd = min(dd, n_ang - dd)
-                if dd <= dk and abs(ox - ex) <= dxy and abs(oy - ey) <= dxy:
-                    continue
-            best = s
-            bk, bx, by = k, ox, oy
-            continue
-        half = 1 << (d - 1)
-        m = 0
-        for a in range(2):
-            for b in range(2):
-                nx = ox + a * half
-                ny = oy + b * half
-                if nx > wx or ny > wy:
-                    continue
-                ck[m] = k
-                cxo[m] = nx
-                cyo[m] = ny
-                cs[m] = _score(pyr[d - 1], cx, cy, k, nx, ny)
-                m += 1
-        # push in ascending score order so the best child is explored first
-        for _ in range(m):
-            lo = 0
-            for q in range(1, m):
-                if cs[q] < cs[lo]:
-                    lo = q
-            if cs[lo] > best:
-                sk[top_n] = ck[lo]
-                sx[top_n] = cxo[lo]
-                sy[top_n] = cyo[lo]
-                sd[top_n] = d - 1
-                ss[top_n] = cs[lo]
-                top_n += 1
-            cs[lo] = np.inf
-    return best, bk, bx, by
-
-
-def _bilinear(values: np.ndarray, u: np.ndarray, v: np.ndarray):
-    """Bilinear value and gradient (per cell) of values at float cell coords u (x), v (y),
-    where integer coordinates are cell centres; 0 outside."""
-    h, w = values.shape
-    x0 = np.floor(u).astype(int)
-    y0 = np.floor(v).astype(int)
-    fx, fy = u - x0, v - y0
-    inside = (x0 >= 0) & (y0 >= 0) & (x0 < w - 1) & (y0 < h - 1)
-    x0c, y0c = np.clip(x0, 0, w - 2), np.clip(y0, 0, h - 2)
-    v00 = values[y0c, x0c]
-    v10 = values[y0c, x0c + 1]
-    v01 = values[y0c + 1, x0c]
-    v11 = values[y0c + 1, x0c + 1]
-    val = (v00 * (1 - fx) + v10 * fx) * (1 - fy) + (v01 * (1 - fx) + v11 * fx) * fy
-    gx = (v10 - v00) * (1 - fy) + (v11 - v01) * fy
-    gy = (v01 - v00) * (1 - fx) + (v11 - v10) * fx
-    return np.where(inside, val, 0.0), np.where(inside, gx, 0.0), np.where(inside, gy, 0.0)
+    return correlative.sliding_max_pyramid(base, levels), pad
 
 
 def refine_pose(
     grid: LikelihoodGrid, points: np.ndarray, pose: np.ndarray, iterations: int = 10
 ) -> tuple[np.ndarray, float]:
-    """Sub-cell refinement: Gauss-Newton (Levenberg damped) on sum (1 - L(T p))^2 over the
-    bilinear likelihood field, as Cartographer's Ceres matcher does. points (N, 2) robot frame,
-    pose (3,) map frame. Returns (pose, mean likelihood); never worse than the input."""
-    res = grid.resolution
-    ox, oy = grid.origin
+    """Sub-cell refinement (``correlative.refine_bilinear``): Levenberg-damped Gauss-Newton on
+    sum (1 - L(T p))^2 over the bilinear likelihood field. points (N, 2) robot frame, pose (3,)
+    map frame. Returns (pose, mean likelihood); never worse than the input."""
     pts = np.asarray(points, float)
-
-    def evaluate(p):
-        c, s = np.cos(p[2]), np.sin(p[2])
-        wx = c * pts[:, 0] - s * pts[:, 1] + p[0]
-        wy = s * pts[:, 0] + c * pts[:, 1] + p[1]
-        val, gx, gy = _bilinear(grid.values, (wx - ox) / res - 0.5, (wy - oy) / res - 0.5)
-        return val, gx / res, gy / res, wx - p[0], wy - p[1]
-
-    p = np.asarray(pose, float).copy()
-    val, gx, gy, rx, ry = evaluate(p)
-    best = val.mean()
-    lam = 1e-3
-    for _ in range(iterations):
-        r = 1.0 - val
-        # d L / d theta = grad . dR/dtheta p = grad . (-ry, rx)
-        jac = -np.stack([gx, gy, -gx * ry + gy * rx], axis=1)
-        hess = jac.T @ jac
-        g = jac.T @ r
-        step = np.linalg.solve(hess + lam * np.diag(np.diag(hess) + 1e-9), -g)
-        q = p + step
-        q[2] = se2.wrap_angle(q[2])
-        v2, gx2, gy2, rx2, ry2 = evaluate(q)
-        if v2.mean() > best:
-            p, best, val, gx, gy, rx, ry = q, v2.mean(), v2, gx2, gy2, rx2, ry2
-            lam *= 0.3
-            if np.abs(step[:2]).max() < 1e-4 and abs(step[2]) < 1e-5:
-                break
-        else:
-            lam *= 10.0
-            if lam > 1e3:
-                break
-    return p, float(best)
+    return correlative.refine_bilinear(
+        grid.values, grid.origin, grid.resolution, pts, pose, iterations
+    )
 
 
 def match_covariance(
     grid: LikelihoodGrid, points: np.ndarray, pose: np.ndarray, inflation: float = 10.0
 ) -> np.ndarray:
-    """3x3 covariance (x m, y m, theta rad) of a refined match: the Gauss-Newton estimate
-    sigma^2 (J'J)^-1 of the residuals 1 - L(T p) at ``pose``, sigma^2 their variance, times
-    ``inflation`` because neighbouring beams' errors are correlated. Directions the scene does
-    not constrain (along a corridor) come out large."""
-    res = grid.resolution
-    ox, oy = grid.origin
+    """3x3 covariance (x m, y m, theta rad; map frame) of a refined match: the Gauss-Newton
+    estimate sigma^2 (J'J)^-1 of the residuals 1 - L(T p) at ``pose``, sigma^2 their variance,
+    times ``inflation`` because neighbouring beams' errors are correlated
+    (``correlative.normal_covariance``). Directions the scene does not constrain (along a
+    corridor) come out large. Not floored here: the back end floors it in the closure edge's
+    frame."""
     pts = np.asarray(points, float)
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    rx = c * pts[:, 0] - s * pts[:, 1]
-    ry = s * pts[:, 0] + c * pts[:, 1]
-    u = (rx + pose[0] - ox) / res - 0.5
-    v = (ry + pose[1] - oy) / res - 0.5
-    val, gx, gy = _bilinear(grid.values, u, v)
-    gx, gy = gx / res, gy / res
-    jac = -np.stack([gx, gy, -gx * ry + gy * rx], axis=1)
+    val, jac = correlative.bilinear_residuals(
+        grid.values, grid.origin, grid.resolution, pts, np.asarray(pose, float)
+    )
     ssr = float(np.sum((1.0 - val) ** 2))
-    s2 = ssr / max(len(pts) - 3, 1)
-    cov = inflation * s2 * np.linalg.pinv(jac.T @ jac + 1e-12 * np.eye(3))
-    return 0.5 * (cov + cov.T)
+    return correlative.normal_covariance(
+        jac.T @ jac, ssr, len(pts), inflation, ridge=1e-12, pseudo_inverse=True
+    )
 
 
 class WideWindowMatcher:
@@ -376,7 +208,7 @@ class WideWindowMatcher:
         # refinement recovers that, and the search stays affordable for 30 m lidars.
         d_max = float(np.percentile(np.hypot(*search_pts.T), 95))
         d_max = min(max(d_max, 3 * res), self.max_step_range)
-        d_theta = np.arccos(1.0 - res**2 / (2.0 * d_max**2))
+        d_theta = correlative.rotation_step(res, d_max**2)
         wrap = search_theta >= np.pi - 1e-9
         if wrap:
             n_ang = int(np.ceil(2 * np.pi / d_theta))
@@ -393,12 +225,20 @@ class WideWindowMatcher:
         centre = 0.5 * (lo + hi)
         wx, wy = np.ceil(0.5 * (hi - lo) / res).astype(int).tolist()
         pyr, pad = max_pyramid(grid.values, self.levels)
-        c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
-        x = c * search_pts[:, 0] - s * search_pts[:, 1] + centre[0]
-        y = s * search_pts[:, 0] + c * search_pts[:, 1] + centre[1]
-        cx = (np.floor((x - grid.origin[0]) / res) + pad).astype(np.int64)
-        cy = (np.floor((y - grid.origin[1]) / res) + pad).astype(np.int64)
-        score, k, bx, by = _branch_and_bound(pyr, cx, cy, wx, wy, 0.0, wrap, 0, 0, 0, -1, 0)
+        pts_c = np.ascontiguousarray(search_pts)
+        cx, cy = correlative.rotated_cells(
+            pts_c, angles, centre[0], centre[1], grid.origin[0], grid.origin[1], res, pad
+        )
+        top, scale, no_prior = pyr.shape[0] - 1, 255.0 * len(search_pts), np.ones(len(angles))
+
+        def search(min_score, exclude=(0, 0, 0, -1, 0)):
+            # no prior weight (sig_t = 0): the whole window is equally likely; ``exclude``
+            # (rotation, x, y, rotations, cells) masks a neighbourhood of leaves when dk >= 0
+            return correlative.branch_and_bound(
+                pyr, cx, cy, top, wx, wy, scale, no_prior, res, 0.0, min_score, wrap, *exclude
+            )
+
+        score, k, bx, by = search(0.0)
         if k < 0:
             return LoopMatch(initial.copy(), 0.0, nan, False)
         pose = np.array([centre[0] + bx * res, centre[1] + by * res, se2.wrap_angle(angles[k])])
@@ -409,12 +249,10 @@ class WideWindowMatcher:
         # can rank two basins wrongly), and the ratio of the two measures ambiguity.
         dk = int(np.ceil(self.distinct_theta / d_theta))
         dxy = int(np.ceil(self.distinct_xy / res))
-        floor = 0.5 * self.max_ambiguity * score if self.max_ambiguity < 1.0 else score
+        runner_up_min = 0.5 * self.max_ambiguity * score if self.max_ambiguity < 1.0 else score
         r_score, rk, rx, ry = 0.0, -1, 0, 0
         if score >= 0.8 * self.min_score:  # a clear failure needs no second opinion
-            r_score, rk, rx, ry = _branch_and_bound(
-                pyr, cx, cy, wx, wy, floor, wrap, k, bx, by, dk, dxy
-            )
+            r_score, rk, rx, ry = search(runner_up_min, (k, bx, by, dk, dxy))
         ambiguity = 0.0
         if rk >= 0:
             alt = np.array([centre[0] + rx * res, centre[1] + ry * res, se2.wrap_angle(angles[rk])])

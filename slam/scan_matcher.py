@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from slam import se2
+from slam import correlative, se2
 
 
 @dataclass
@@ -99,272 +99,15 @@ def build_field(
     pts = np.asarray(points, float).reshape(-1, 2)
     radius = int(np.ceil(3.0 * sigma / resolution - 1e-9))
     _splat(field, pts[:, 0].copy(), pts[:, 1].copy(), resolution, x0, y0, sigma, radius)
-    pyramid = np.zeros((levels + 1, h, w), np.float32)
-    pyramid[0] = field
-    for lv in range(1, levels + 1):
-        # C_l[x] = max(C_{l-1}[x], C_{l-1}[x + 2^(l-1)]) in x, then the same in y
-        s = 1 << (lv - 1)
-        prev = pyramid[lv - 1]
-        cur = prev.copy()
-        cur[:, :-s] = np.maximum(prev[:, :-s], prev[:, s:]) if s < w else cur[:, :-s]
-        nxt = cur.copy()
-        nxt[:-s] = np.maximum(cur[:-s], cur[s:]) if s < h else nxt[:-s]
-        pyramid[lv] = nxt
+    pyramid = correlative.sliding_max_pyramid(field, levels + 1)
     return LikelihoodField(field, pyramid, (float(x0), float(y0)), float(resolution))
-
-
-@numba.njit(cache=True, nogil=True)
-def _rotated_cells(pts, theta, tx, ty, x0, y0, res):  # pragma: no cover - compiled
-    c, s = np.cos(theta), np.sin(theta)
-    n = pts.shape[0]
-    ix = np.empty(n, np.int64)
-    iy = np.empty(n, np.int64)
-    for i in range(n):
-        x = c * pts[i, 0] - s * pts[i, 1] + tx
-        y = s * pts[i, 0] + c * pts[i, 1] + ty
-        ix[i] = int(np.floor((x - x0) / res))
-        iy[i] = int(np.floor((y - y0) / res))
-    return ix, iy
-
-
-@numba.njit(cache=True, nogil=True)
-def _score(grid, ix, iy, dx, dy):  # pragma: no cover - compiled
-    h, w = grid.shape
-    s = 0.0
-    for i in range(ix.shape[0]):
-        x = ix[i] + dx
-        y = iy[i] + dy
-        if 0 <= x < w and 0 <= y < h:
-            s += grid[y, x]
-    return s
-
-
-@numba.njit(cache=True, nogil=True)
-def _block_weight(lo, size, nt, res, sig_t):  # pragma: no cover - compiled
-    """Largest prior weight over the translations [lo, lo + size - 1] (clipped to +-nt) on one
-    axis: the one nearest to zero."""
-    a, b = max(lo, -nt), min(lo + size - 1, nt)
-    m = 0 if a <= 0 <= b else min(abs(a), abs(b))
-    return m * m * res * res
-
-
-@numba.njit(cache=True, nogil=True)
-def _branch_and_bound(
-    pyramid, pts, prior, thetas, x0, y0, res, nt, sig_t, sig_r
-):  # pragma: no cover - compiled
-    """Best (score, dx cells, dy cells, rotation index) over rotations ``thetas`` and integer
-    translations in [-nt, nt]^2 cells, depth first and best child first (Hess et al. 2016,
-    sec. V-D, Algorithm 3). The score is the mean field value times the prior weight
-    exp(-(d^2/sig_t^2 + dth^2/sig_r^2)/2); a block's score at level h uses C_h and its nearest
-    translation's weight, so it bounds every translation inside and the search stays exact."""
-    n = pts.shape[0]
-    nr = thetas.shape[0]
-    top = pyramid.shape[0] - 1
-    while top > 0 and (1 << (top - 1)) >= 2 * nt + 1:
-        top -= 1
-    size = 1 << top
-    ixs = np.empty((nr, n), np.int64)
-    iys = np.empty((nr, n), np.int64)
-    wr = np.empty(nr)
-    for r in range(nr):
-        ix, iy = _rotated_cells(pts, thetas[r], prior[0], prior[1], x0, y0, res)
-        ixs[r] = ix
-        iys[r] = iy
-        dth = thetas[r] - prior[2]
-        wr[r] = np.exp(-0.5 * dth * dth / (sig_r * sig_r))
-    nb = (2 * nt + 1 + size - 1) // size
-    m0 = nr * nb * nb
-    cap = m0 + 4 * (top + 1) + 8
-    st_s = np.empty(cap)
-    st_i = np.empty((cap, 4), np.int64)  # rotation, x offset, y offset, level
-    init_s = np.empty(m0)
-    init_i = np.empty((m0, 3), np.int64)
-    m = 0
-    for r in range(nr):
-        for bx in range(nb):
-            ox = -nt + bx * size
-            for by in range(nb):
-                oy = -nt + by * size
-                d2 = _block_weight(ox, size, nt, res, sig_t) + _block_weight(
-                    oy, size, nt, res, sig_t
-                )
-                init_s[m] = (
-                    _score(pyramid[top], ixs[r], iys[r], ox, oy)
-                    / n
-                    * wr[r]
-                    * np.exp(-0.5 * d2 / (sig_t * sig_t))
-                )
-                init_i[m, 0] = r
-                init_i[m, 1] = ox
-                init_i[m, 2] = oy
-                m += 1
-    order = np.argsort(init_s)  # ascending: the best ends on top of the stack
-    sp = 0
-    for q in range(m0):
-        j = order[q]
-        st_s[sp] = init_s[j]
-        st_i[sp, 0] = init_i[j, 0]
-        st_i[sp, 1] = init_i[j, 1]
-        st_i[sp, 2] = init_i[j, 2]
-        st_i[sp, 3] = top
-        sp += 1
-    best, bdx, bdy, br = -1.0, 0, 0, 0
-    cs = np.empty(4)
-    ci = np.empty((4, 3), np.int64)
-    while sp > 0:
-        sp -= 1
-        sc = st_s[sp]
-        if sc <= best:
-            continue
-        r, ox, oy, lv = st_i[sp, 0], st_i[sp, 1], st_i[sp, 2], st_i[sp, 3]
-        if lv == 0:
-            best, bdx, bdy, br = sc, ox, oy, r
-            continue
-        half = 1 << (lv - 1)
-        k = 0
-        for cx in range(2):
-            for cy in range(2):
-                px, py = ox + cx * half, oy + cy * half
-                if px > nt or py > nt:
-                    continue
-                d2 = _block_weight(px, half, nt, res, sig_t) + _block_weight(
-                    py, half, nt, res, sig_t
-                )
-                cs[k] = (
-                    _score(pyramid[lv - 1], ixs[r], iys[r], px, py)
-                    / n
-                    * wr[r]
-                    * np.exp(-0.5 * d2 / (sig_t * sig_t))
-                )
-                ci[k, 0], ci[k, 1], ci[k, 2] = r, px, py
-                k += 1
-        order4 = np.argsort(cs[:k])
-        for q in range(k):
-            j = order4[q]
-            if cs[j] <= best:
-                continue
-            st_s[sp] = cs[j]
-            st_i[sp, 0], st_i[sp, 1], st_i[sp, 2], st_i[sp, 3] = (
-                ci[j, 0],
-                ci[j, 1],
-                ci[j, 2],
-                lv - 1,
-            )
-            sp += 1
-    return best, bdx, bdy, br
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _cubic_weights(t):  # pragma: no cover - compiled
-    """Cubic convolution (Keys 1981, a = -0.5) weights of samples -1, 0, 1, 2 at t in [0, 1)
-    and their derivatives."""
-    t2, t3 = t * t, t * t * t
-    w = (
-        0.5 * (-t3 + 2 * t2 - t),
-        0.5 * (3 * t3 - 5 * t2 + 2),
-        0.5 * (-3 * t3 + 4 * t2 + t),
-        0.5 * (t3 - t2),
-    )
-    d = (
-        0.5 * (-3 * t2 + 4 * t - 1),
-        0.5 * (9 * t2 - 10 * t),
-        0.5 * (-9 * t2 + 8 * t + 1),
-        0.5 * (3 * t2 - 2 * t),
-    )
-    return w, d
-
-
-@numba.njit(cache=True, nogil=True)
-def _bicubic(field, iu, iv, fu, fv):  # pragma: no cover - compiled
-    """Value and (d/du, d/dv) of the bicubic interpolation of ``field`` at (iu + fu, iv + fv)
-    cell units. Bilinear interpolation would put every maximum on a cell centre and lock the
-    refinement to the grid; the cubic is smooth, so the optimum can fall between cells."""
-    wx, dx = _cubic_weights(fu)
-    wy, dy = _cubic_weights(fv)
-    f = 0.0
-    gu = 0.0
-    gv = 0.0
-    for j in range(4):
-        row = iv - 1 + j
-        a = 0.0
-        b = 0.0
-        for i in range(4):
-            val = field[row, iu - 1 + i]
-            a += wx[i] * val
-            b += dx[i] * val
-        f += wy[j] * a
-        gu += wy[j] * b
-        gv += dy[j] * a
-    return f, gu, gv
-
-
-@numba.njit(cache=True, nogil=True)
-def _gauss_newton(field, pts, pose, x0, y0, res, prior, prior_w, iters, min_f):  # pragma: no cover
-    """Minimise sum_i (1 - F(T p_i))^2 + (T - prior)' W (T - prior) over T = (x, y, theta)
-    with F the bicubic interpolation of the field; returns (pose, JtJ of the scan term,
-    sum of r^2, mean F)."""
-    h, w = field.shape
-    n = pts.shape[0]
-    x = pose.copy()
-    jtj = np.zeros((3, 3))
-    ssr = 0.0
-    mean_f = 0.0
-    for it in range(iters + 1):
-        c, s = np.cos(x[2]), np.sin(x[2])
-        H = np.zeros((3, 3))
-        g = np.zeros(3)
-        ssr = 0.0
-        mean_f = 0.0
-        for i in range(n):
-            px, py = pts[i, 0], pts[i, 1]
-            wx = c * px - s * py + x[0]
-            wy = s * px + c * py + x[1]
-            u = (wx - x0) / res - 0.5
-            v = (wy - y0) / res - 0.5
-            iu = int(np.floor(u))
-            iv = int(np.floor(v))
-            if iu < 1 or iv < 1 or iu + 2 >= w or iv + 2 >= h:
-                ssr += 1.0
-                continue
-            f, dfu, dfv = _bicubic(field, iu, iv, u - iu, v - iv)
-            dfu /= res
-            dfv /= res
-            r = 1.0 - f
-            mean_f += f
-            ssr += r * r
-            if f < min_f:
-                # unexplained by the reference (new space, or beyond where a reference wall
-                # ends): a Gaussian tail would drag it, and the whole scan, along the wall
-                continue
-            # d r / d (x, y, theta) = -grad F . d(world point)/d(pose)
-            j0 = -dfu
-            j1 = -dfv
-            j2 = -(dfu * (-s * px - c * py) + dfv * (c * px - s * py))
-            J = (j0, j1, j2)
-            for a in range(3):
-                g[a] += J[a] * r
-                for b in range(3):
-                    H[a, b] += J[a] * J[b]
-        jtj = H.copy()
-        if it == iters:
-            break
-        d = x - prior
-        d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
-        for a in range(3):
-            g[a] += prior_w[a] * d[a]
-            H[a, a] += prior_w[a] + 1e-9
-        step = np.linalg.solve(H, -g)
-        x += step
-        if abs(step[0]) < 1e-5 and abs(step[1]) < 1e-5 and abs(step[2]) < 1e-6:
-            break
-    return x, jtj, ssr, mean_f / n
 
 
 def rotation_step(resolution: float, max_point_range: float) -> float:
     """Angular step (rad) that moves the furthest point by about one cell (Olson sec. IV-A;
-    Hess et al. 2016 eq. 7)."""
+    Hess et al. 2016 eq. 7); ranges under two cells are taken as two cells."""
     d = max(max_point_range, 2.0 * resolution)
-    return float(np.arccos(1.0 - resolution**2 / (2.0 * d * d)))
+    return correlative.rotation_step(resolution, d * d)
 
 
 class CorrelativeScanMatcher:
@@ -426,7 +169,7 @@ class CorrelativeScanMatcher:
         sxy = self.search_xy if search_xy is None else search_xy
         sth = self.search_theta if search_theta is None else search_theta
         if len(pts) < 3:
-            cov = np.diag([1e2, 1e2, 1e1])
+            cov = correlative.UNKNOWN_COVARIANCE.copy()
             return MatchResult(prior, 0.0, cov, np.linalg.inv(cov), 0.0)
         res = field.resolution
         ranges = np.hypot(pts[:, 0], pts[:, 1])
@@ -439,18 +182,19 @@ class CorrelativeScanMatcher:
         sub = pts
         if len(pts) > self.max_search_points:
             sub = pts[np.linspace(0, len(pts) - 1, self.max_search_points).astype(np.int64)]
-        best, dx, dy, r = _branch_and_bound(
-            field.pyramid,
-            sub,
-            prior,
-            thetas,
-            field.origin[0],
-            field.origin[1],
-            res,
-            nt,
-            self.prior_sigma_xy,
-            self.prior_sigma_theta,
+        # blocks wider than the window would only add empty levels to descend
+        top = field.pyramid.shape[0] - 1
+        while top > 0 and (1 << (top - 1)) >= 2 * nt + 1:
+            top -= 1
+        ix, iy = correlative.rotated_cells(
+            sub, thetas, prior[0], prior[1], field.origin[0], field.origin[1], res, 0
         )
+        wr = correlative.gaussian_weights(thetas - prior[2], self.prior_sigma_theta)
+        # min_score -1: every pose counts, so the search always returns one; no exclusion
+        best, r, dx, dy = correlative.branch_and_bound(
+            field.pyramid, ix, iy, top, nt, nt, float(len(sub)), wr, res,
+            self.prior_sigma_xy, -1.0, False, 0, 0, 0, -1, 0,
+        )  # fmt: skip
         start = np.array([prior[0] + dx * res, prior[1] + dy * res, thetas[r]])
         if prior_information is None:
             # the search fixed the basin; a weak pull to its optimum keeps Gauss-Newton inside
@@ -459,32 +203,17 @@ class CorrelativeScanMatcher:
         else:
             anchor = prior
             w = np.asarray(prior_information, float).reshape(3) * self.residual_variance
-        pose, jtj, ssr, score = _gauss_newton(
-            field.field,
-            pts,
-            start,
-            field.origin[0],
-            field.origin[1],
-            res,
-            anchor,
-            w,
-            self.refine_iterations,
-            self.min_field,
-        )
-        if not np.all(np.isfinite(pose)) or np.hypot(*(pose[:2] - start[:2])) > 2 * res:
-            pose = start
-            pose, jtj, ssr, score = _gauss_newton(
-                field.field,
-                pts,
-                start,
-                field.origin[0],
-                field.origin[1],
-                res,
-                start,
-                w,
-                0,
+
+        def refine(anchor_pose, iterations):
+            return correlative.refine_bicubic(
+                field.field, pts, start, *field.origin, res, anchor_pose, w, iterations,
                 self.min_field,
-            )
+            )  # fmt: skip
+
+        pose, jtj, ssr, score = refine(anchor, self.refine_iterations)
+        if not np.all(np.isfinite(pose)) or np.hypot(*(pose[:2] - start[:2])) > 2 * res:
+            # diverged or left the basin: keep the search optimum (its J'J for the covariance)
+            pose, jtj, ssr, score = refine(start, 0)
         pose[2] = float(se2.wrap_angle(pose[2]))
         cov = self._covariance(jtj, ssr, len(pts))
         return MatchResult(pose, float(score), cov, np.linalg.inv(cov), float(best))
@@ -492,18 +221,8 @@ class CorrelativeScanMatcher:
     def _covariance(self, jtj: np.ndarray, ssr: float, n: int) -> np.ndarray:
         """sigma^2 (J'J)^-1 with sigma^2 the residual variance, inflated because neighbouring
         beams' errors are correlated, and floored so no direction is claimed perfect."""
-        s2 = ssr / max(n - 3, 1)
-        try:
-            cov = self.covariance_inflation * s2 * np.linalg.inv(jtj + 1e-9 * np.eye(3))
-        except np.linalg.LinAlgError:
-            cov = np.diag([1e2, 1e2, 1e1])
-        cov = 0.5 * (cov + cov.T)
-        vals, vecs = np.linalg.eigh(cov)
-        floor = np.min(self.min_sigma) ** 2
-        vals = np.clip(vals, floor, 1e4)
-        cov = vecs @ np.diag(vals) @ vecs.T
-        cov[np.diag_indices(3)] = np.maximum(np.diag(cov), self.min_sigma**2)
-        return cov
+        cov = correlative.normal_covariance(jtj, ssr, n, self.covariance_inflation)
+        return correlative.floor_covariance(cov, self.min_sigma, np.min(self.min_sigma) ** 2)
 
 
 def voxel_filter(points: np.ndarray, size: float) -> np.ndarray:
