@@ -19,6 +19,7 @@ from pathlib import Path
 
 import typer
 
+from scenarios.cli_bench import bench_app
 from scenarios.cli_options import (
     MAX_DURATION,
     MAX_R,
@@ -42,6 +43,7 @@ except ImportError:  # pragma: no cover
 
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False)
+app.add_typer(bench_app, name="bench")  # scenarios/cli_bench.py
 
 
 def fail(message: str, code: int = 2) -> None:

@@ -88,19 +88,23 @@ def run_sweep(
     scheduler: str | None = None,
     quick: bool = False,
     progress: bool = True,
+    settings: dict | None = None,
+    report_dir: str | Path | None = None,
 ) -> SweepResult:
     """Run the cases of ``experiment`` (``runs`` Monte Carlo runs, default the experiment's;
     ``quick`` the reduced form used by tests) that have no stored result: in-process for
     ``workers`` = 1, in a process pool of ``workers`` otherwise, or on the Dask cluster at
-    ``scheduler`` (tcp://host:port). Then write the experiment's report into
-    ``out_dir/<experiment>/``. FleetslamError for an unknown experiment or bad numbers."""
+    ``scheduler`` (tcp://host:port). Then write the experiment's report into ``report_dir``
+    (default ``out_dir/<experiment>/``). ``settings`` are keyword arguments of the experiment's
+    ``cases`` (e.g. the methods a benchmark ranks). FleetslamError for an unknown experiment or
+    bad numbers."""
     exp = experiment_named(experiment)
     if runs is not None and runs < 1:
         raise FleetslamError(f"--runs must be >= 1, got {runs}")
     if workers < 1:
         raise FleetslamError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir)
-    cases = [strict_json(c) for c in exp.cases(runs or exp.default_runs, quick)]
+    cases = [strict_json(c) for c in exp.cases(runs or exp.default_runs, quick, **(settings or {}))]
     store = CaseStore(out, exp.name)
     results: list[dict | None] = [store.load(c) for c in cases]
     pending = [i for i, r in enumerate(results) if r is None]
@@ -113,7 +117,7 @@ def run_sweep(
             advance()
     errors = [(c, r["error"]) for c, r in zip(cases, results, strict=True) if "error" in r]
     done = [(c, r) for c, r in zip(cases, results, strict=True) if "error" not in r]
-    folder = out / exp.name
+    folder = out / exp.name if report_dir is None else Path(report_dir)
     files = exp.report(done, folder, quick) if done else []
     if errors:
         files.append(write_errors(folder, errors, len(cases)))

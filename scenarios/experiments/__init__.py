@@ -12,7 +12,8 @@ and the list of built-in experiments below); ``report`` the shared report helper
 Markdown tables, figures, the report files); ``inputs`` the inputs shared by many cases (a
 drive, a SLAM map), memoised per process so a worker computes each once; one module per
 experiment (its cases, case function and report); ``map_pairs`` and ``loop_protocol`` the map
-pairs and loop-closure trials with a known truth that the experiments score against.
+pairs and loop-closure trials with a known truth that the experiments score against;
+``bench_merge`` and ``bench_slam`` the benchmarks of ``fleetslam bench`` (``BENCHMARKS``).
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from scenarios.experiments import (
+    bench_merge,
+    bench_slam,
     detectors,
     heterogeneous_maps,
     histogram_coverage,
@@ -34,6 +37,7 @@ from scenarios.experiments.histogram_coverage import PAPER_COVERAGE
 from slam.registry import Registry
 
 __all__ = [
+    "BENCHMARKS",
     "EXPERIMENTS",
     "PAPER_COVERAGE",
     "PAPER_NS",
@@ -41,6 +45,7 @@ __all__ = [
     "Experiment",
     "experiment_named",
     "register",
+    "register_benchmark",
 ]
 
 
@@ -59,6 +64,7 @@ class Experiment:
 
 
 EXPERIMENTS: Registry[Experiment] = Registry("experiment")
+BENCHMARKS: Registry[Experiment] = Registry("benchmark")  # `fleetslam bench`'s, see below
 
 
 def register(exp: Experiment) -> Experiment:
@@ -66,8 +72,17 @@ def register(exp: Experiment) -> Experiment:
     return EXPERIMENTS.add(exp.name, exp)
 
 
+def register_benchmark(exp: Experiment) -> Experiment:
+    """Add a benchmark of ``fleetslam bench``: an experiment whose ``cases(runs, quick,
+    methods=...)`` takes the methods to rank; a duplicate name is a programming error."""
+    return BENCHMARKS.add(exp.name, exp)
+
+
 def experiment_named(name: str) -> Experiment:
-    """The registered experiment ``name``; FleetslamError with a did-you-mean otherwise."""
+    """The registered experiment (or benchmark) ``name``; FleetslamError with a did-you-mean
+    among the experiments otherwise."""
+    if isinstance(name, str) and name in BENCHMARKS:
+        return BENCHMARKS[name]
     return EXPERIMENTS.lookup(name)
 
 
@@ -132,5 +147,29 @@ register(
         merge_methods.merge_run,
         merge_methods.merge_report,
         default_runs=10,
+    )
+)
+# --- the benchmarks of `fleetslam bench`: experiments too (run by run_sweep, so in a process
+# pool or on Dask alike), but taking the methods to rank as settings and writing only
+# results.csv and table.md; kept apart so that `fleetslam sweep` lists the papers' experiments
+register_benchmark(
+    Experiment(
+        "bench-merge",
+        "fleetslam bench merge: pair methods ranked on sim pairs, real-map cuts and pairs that "
+        "share nothing",
+        bench_merge.merge_bench_cases,
+        bench_merge.merge_bench_run,
+        bench_merge.merge_bench_report,
+        default_runs=3,
+    )
+)
+register_benchmark(
+    Experiment(
+        "bench-slam",
+        "fleetslam bench slam: SLAM methods on the office and loop scenarios and the Intel log",
+        bench_slam.slam_bench_cases,
+        bench_slam.slam_bench_run,
+        bench_slam.slam_bench_report,
+        default_runs=1,
     )
 )
