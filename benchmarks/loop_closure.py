@@ -1,5 +1,6 @@
 """Success rate of the wide-window loop matcher against the initial error, beside the
-loop-closure paper's tables (Corso & Zakhor 2013, Sec. 3.1; protocol in scenarios/experiments/loop_protocol.py).
+loop-closure paper's tables (Corso & Zakhor 2013, Sec. 3.1; protocol in
+scenarios/experiments/loop_protocol.py).
 
     .venv/bin/python benchmarks/loop_closure.py [--trials 100] [--pairs 60] [--seed 0]
         [--logs intel fr079 office loop]
@@ -17,17 +18,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from pathlib import Path
 
-# Run as a script, this folder is sys.path[0], and benchmarks/slam.py or sim.py would shadow the
-# packages of the same name.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from scenarios.experiments.loop_protocol import (  # noqa: E402
+from fleetslam.scenarios.experiments.loop_protocol import (
     JOINT_LEVELS,
     PAPER_JOINT,
     PAPER_SIGMA_T,
@@ -51,7 +46,7 @@ SIMULATED = ["office", "loop"]
 
 def load_corrected(path: Path, max_range: float = 30.0):
     """Stamps (N,), corrected poses (N, 3) and scan points (robot frame) of a GMapping log."""
-    from slam.logs import read_carmen
+    from fleetslam.slam.logs import read_carmen
 
     log = read_carmen(path)
     stamps = np.array([s.stamp for s in log.scans])
@@ -67,8 +62,8 @@ def load_corrected(path: Path, max_range: float = 30.0):
 def simulated_laps(name: str, rng: np.random.Generator, spacing: float = 0.25):
     """Stamps, true poses and 800-beam scan points of two laps of a sim floor plan's route,
     the second 0.2 m to the side of the first, heading jittered by 3 deg."""
-    from sim.floorplans import ROUTES, floorplan_walls
-    from sim.lidar import cast_fan
+    from fleetslam.sim.floorplans import ROUTES, floorplan_walls
+    from fleetslam.sim.lidar import cast_fan
 
     walls = floorplan_walls(name)
     route = np.asarray(ROUTES[name] + [ROUTES[name][0]], float)

@@ -20,12 +20,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from merge.evaluation import displacement_error_m, pixel_coverage, transform_error  # noqa: E402
-from merge.graph import TopologyGraph  # noqa: E402
-from merge.histogram import histogram_pair, occupied_centres  # noqa: E402
-from merge.relocalization import relocalize  # noqa: E402
-from slam import se2  # noqa: E402
-from slam.map_server import read_map  # noqa: E402
+from fleetslam.merge.evaluation import displacement_error_m, pixel_coverage, transform_error  # noqa: E402
+from fleetslam.merge.graph import TopologyGraph  # noqa: E402
+from fleetslam.merge.histogram import histogram_pair, occupied_centres  # noqa: E402
+from fleetslam.merge.relocalization import relocalize  # noqa: E402
+from fleetslam.slam import se2  # noqa: E402
+from fleetslam.slam.map_server import read_map  # noqa: E402
 from tests.merge_testmaps import (  # noqa: E402
     crop_pose,
     floorplan,

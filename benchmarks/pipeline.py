@@ -13,16 +13,10 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import tempfile
-from pathlib import Path
 
-# run as a script, this file's folder heads sys.path and would shadow the packages
-_here = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
-
-from scenarios.runner import run_scenario  # noqa: E402
-from scenarios.schema import load_scenario  # noqa: E402
+from fleetslam.scenarios.runner import run_scenario
+from fleetslam.scenarios.schema import load_scenario
 
 STAGES = ("simulation", "slam", "merging", "planning", "recording")
 

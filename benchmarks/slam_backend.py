@@ -15,22 +15,16 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 from pathlib import Path
 
-# Run as a script, this folder is sys.path[0], and benchmarks/slam.py or sim.py would shadow the
-# packages of the same name.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-DATA = Path(os.environ.get("FLEETSLAM_DATA", _HERE.parent / "../shared/data"))
+DATA = Path(os.environ.get("FLEETSLAM_DATA", Path(__file__).resolve().parents[2] / "shared/data"))
 
 
 def intel_rows() -> None:
-    from slam.replay import replay_log
+    from fleetslam.slam.replay import replay_log
 
     log = DATA / "carmen/intel-raw-odometry.log"
     rel = DATA / "relations/intel.relations"
@@ -59,10 +53,10 @@ def intel_rows() -> None:
 
 
 def scenario_rows(names: list[str]) -> None:
-    import scenarios.robot as robot
-    import slam.grid_slam as gs
-    from scenarios.runner import Runner
-    from scenarios.schema import load_scenario
+    import fleetslam.scenarios.robot as robot
+    import fleetslam.slam.grid_slam as gs
+    from fleetslam.scenarios.runner import Runner
+    from fleetslam.scenarios.schema import load_scenario
 
     print("\nSimulated scenarios (per car): ATE, closures, wall time per used scan")
     print(

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from merge.estimation import fit_similarity
-from merge.methods import options_of, register_pair_method
-from merge.occupancy_image import occupancy_image
-from merge.result import PairResult, confidence
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.estimation import fit_similarity
+from fleetslam.merge.methods import options_of, register_pair_method
+from fleetslam.merge.occupancy_image import occupancy_image
+from fleetslam.merge.result import PairResult, confidence
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 def ros_image(grid: OccupancyMap) -> np.ndarray:

@@ -10,11 +10,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from merge.estimation import fit_similarity
-from merge.occupancy_image import resample_matrix
-from merge.result import Similarity2D
-from merge.verification import pixel_affine
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.estimation import fit_similarity
+from fleetslam.merge.occupancy_image import resample_matrix
+from fleetslam.merge.result import Similarity2D
+from fleetslam.merge.verification import pixel_affine
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 BINS = 180  # orientation histogram over [0, pi): 1 degree per bin
 

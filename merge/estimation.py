@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from merge.result import Similarity2D
-from slam.registry import Registry, one_of
+from fleetslam.merge.result import Similarity2D
+from fleetslam.slam.registry import Registry, one_of
 
 MODELS = ("rigid", "similarity")  # a fixed choice of the mathematics, not a plug-in
 

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from merge.result import PairResult, Similarity2D
-from slam.occupancy_map import OccupancyMap
-from slam.se2 import wrap_angle
+from fleetslam.merge.result import PairResult, Similarity2D
+from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.se2 import wrap_angle
 
 
 @dataclass(frozen=True)

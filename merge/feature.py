@@ -3,7 +3,7 @@ a common pixel size (4.1), KAZE keypoints + SIFT descriptors (4.2-4.3), nearest-
 matching with a ratio test (4.4), MSAC over a rigid or similarity model (4.6, Algorithm 1) and
 verification by inlier cardinality and acceptance index (4.7.1). Registered as "feature".
 
-Our additions, each measured in benchmarks/merge.py: several hypotheses (MSAC again on the
+Our additions, each measured in benchmarks/bench_merge.py: several hypotheses (MSAC again on the
 outliers), each refined by ICP on the wall cells (merge.refinement), and verification beyond
 omega (walls on walls, overlap share, self-similarity; merge.verification), because building
 maps are self-similar (corridors, rooms alike, 180-degree near-symmetry) and omega, dominated
@@ -17,17 +17,17 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from merge.correlation import dense_hypotheses
-from merge.estimation import ESTIMATORS, MODELS, SampleConsensus
-from merge.features import FeatureExtractor, Features, check_combination, match_features
-from merge.methods import options_of, register_pair_method
-from merge.occupancy_image import OccupancyImage, occupancy_image
-from merge.refinement import WallICP
-from merge.result import PairResult, Similarity2D, confidence
-from merge.verification import MIN_ACCEPTANCE, MIN_INLIERS, PairVerifier, Verdict
-from slam.errors import FleetslamError
-from slam.occupancy_map import OccupancyMap
-from slam.registry import one_of
+from fleetslam.merge.correlation import dense_hypotheses
+from fleetslam.merge.estimation import ESTIMATORS, MODELS, SampleConsensus
+from fleetslam.merge.features import FeatureExtractor, Features, check_combination, match_features
+from fleetslam.merge.methods import options_of, register_pair_method
+from fleetslam.merge.occupancy_image import OccupancyImage, occupancy_image
+from fleetslam.merge.refinement import WallICP
+from fleetslam.merge.result import PairResult, Similarity2D, confidence
+from fleetslam.merge.verification import MIN_ACCEPTANCE, MIN_INLIERS, PairVerifier, Verdict
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.registry import one_of
 
 
 def frontier_mask(oi: OccupancyImage, margin: int) -> np.ndarray | None:

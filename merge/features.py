@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from slam.errors import FleetslamError
-from slam.registry import Registry
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.registry import Registry
 
 DETECTORS: Registry[Callable[[], cv2.Feature2D]] = Registry("detector")
 

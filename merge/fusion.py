@@ -11,8 +11,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from merge.result import Similarity2D
-from slam.occupancy_map import LOG_ODDS_CLAMP, OccupancyMap
+from fleetslam.merge.result import Similarity2D
+from fleetslam.slam.occupancy_map import LOG_ODDS_CLAMP, OccupancyMap
 
 
 def global_frame(

@@ -35,13 +35,13 @@ from dataclasses import dataclass, replace
 import networkx as nx
 import numpy as np
 
-from merge.feature import FeatureOptions, brute_force
-from merge.fusion import fuse_maps
-from merge.methods import options_of
-from merge.methods import pair_method as lookup_pair_method
-from merge.result import MapPlacement, MergeResult, PairResult, Similarity2D
-from slam.errors import FleetslamError
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.feature import FeatureOptions, brute_force
+from fleetslam.merge.fusion import fuse_maps
+from fleetslam.merge.methods import options_of
+from fleetslam.merge.methods import pair_method as lookup_pair_method
+from fleetslam.merge.result import MapPlacement, MergeResult, PairResult, Similarity2D
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 def matching_options(pair_method, options: dict) -> dict:

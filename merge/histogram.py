@@ -52,12 +52,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from merge.methods import options_of, register_pair_method
-from merge.result import PairResult, Similarity2D, confidence
-from merge.verification import MIN_ACCEPTANCE, MIN_INLIERS, verify
-from slam.errors import FleetslamError
-from slam.occupancy_map import OccupancyMap
-from slam.registry import one_of
+from fleetslam.merge.methods import options_of, register_pair_method
+from fleetslam.merge.result import PairResult, Similarity2D, confidence
+from fleetslam.merge.verification import MIN_ACCEPTANCE, MIN_INLIERS, verify
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.registry import one_of
 
 # ---- pure mathematics on occupied pixels ----------------------------------------------------
 

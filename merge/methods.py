@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from merge.result import PairEstimate, PairResult
-from slam.errors import PluginError
-from slam.registry import Registry, options_of, plugin_options
+from fleetslam.merge.result import PairEstimate, PairResult
+from fleetslam.slam.errors import PluginError
+from fleetslam.slam.registry import Registry, options_of, plugin_options
 
 
 @dataclass(frozen=True)
@@ -91,7 +91,8 @@ def load_builtin_methods() -> None:
     # Importing the modules runs their decorators; modules that do not exist yet are skipped.
     import importlib
 
-    for module in ("merge.feature", "merge.histogram", "merge.baseline"):
+    for name in ("feature", "histogram", "baseline"):
+        module = f"fleetslam.merge.{name}"
         try:
             importlib.import_module(module)
         except ModuleNotFoundError as e:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from slam.occupancy_map import OccupancyMap
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 WALL, FREE = 0, 255
 UNKNOWN_MATRIX = -1

@@ -7,9 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
 
-from merge.methods import options_of, pair_method_kind
-from slam.inputs import number
-from slam.registry import one_of
+from fleetslam.merge.methods import options_of, pair_method_kind
+from fleetslam.slam.inputs import number
+from fleetslam.slam.registry import one_of
 
 TOPOLOGIES = ("auto", "star", "graph")
 FUSIONS = ("bayes", "max")

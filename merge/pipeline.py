@@ -10,15 +10,15 @@ from pathlib import Path
 
 import numpy as np
 
-from merge.fusion import fuse_maps, global_frame
-from merge.graph import matching_options
-from merge.methods import pair_method
-from merge.options import MergeOptions
-from merge.result import MapPlacement, MergeResult, PairResult, Similarity2D
-from slam.errors import FleetslamError
-from slam.map_server import read_map, write_map
-from slam.occupancy_map import OccupancyMap, check_grid_size
-from slam.output import OutputFolder, prepare_out_dir
+from fleetslam.merge.fusion import fuse_maps, global_frame
+from fleetslam.merge.graph import matching_options
+from fleetslam.merge.methods import pair_method
+from fleetslam.merge.options import MergeOptions
+from fleetslam.merge.result import MapPlacement, MergeResult, PairResult, Similarity2D
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.map_server import read_map, write_map
+from fleetslam.slam.occupancy_map import OccupancyMap, check_grid_size
+from fleetslam.slam.output import OutputFolder, prepare_out_dir
 
 # Maps narrower than this (cells) give no features to match, and OpenCV's detectors can fail
 # on them (AKAZE on a one-row image corrupts memory): such a pair is rejected with a reason.
@@ -131,7 +131,7 @@ def merge_maps(
         return fn(maps[i], maps[j], name_a=names[i], name_b=names[j], rng=rng, **pair)
 
     if options.topology == "graph" or (options.topology == "auto" and len(maps) >= 3):
-        from merge.graph import merge_by_graph
+        from fleetslam.merge.graph import merge_by_graph
 
         def fuse(ms, ts, res):
             return checked_fuse(ms, ts, res, fusion)

@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from merge.estimation import fit_similarity
-from merge.result import Similarity2D
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.estimation import fit_similarity
+from fleetslam.merge.result import Similarity2D
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 def wall_points(grid: OccupancyMap) -> np.ndarray:

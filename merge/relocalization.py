@@ -10,11 +10,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from merge.graph import matching_options
-from merge.methods import pair_method as lookup_pair_method
-from merge.result import PairResult, Similarity2D
-from slam.occupancy_map import OccupancyMap
-from slam.se2 import wrap_angle
+from fleetslam.merge.graph import matching_options
+from fleetslam.merge.methods import pair_method as lookup_pair_method
+from fleetslam.merge.result import PairResult, Similarity2D
+from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.se2 import wrap_angle
 
 
 @dataclass

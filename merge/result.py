@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slam.occupancy_map import OccupancyMap
-from slam.se2 import wrap_angle
+from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.se2 import wrap_angle
 
 
 @dataclass(frozen=True)

@@ -10,9 +10,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from merge.occupancy_image import resample_matrix
-from merge.result import Similarity2D
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.occupancy_image import resample_matrix
+from fleetslam.merge.result import Similarity2D
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 # The one source of the two thresholds of the paper's verification (4.7.1), for every pair
 # method: the values the feature method, and so every run's merger, has always used.

@@ -1,6 +1,6 @@
 """OMPL planning on an occupancy grid, and helpers to follow the planned path.
 
-    from planning import plan_path, waypoints
+    from fleetslam.planning import plan_path, waypoints
     result = plan_path(grid, start=(1.0, 2.0, 0.0), goal=(8.0, 5.0), space="dubins")
     route = waypoints(result.path, spacing=0.2)   # (x, y) points for a pure-pursuit driver
 
@@ -9,10 +9,10 @@ Planners: ``planners.PLANNERS`` (rrt, rrtconnect, rrtstar); state spaces: ``spac
 a request that cannot be met, 2 for invalid arguments).
 """
 
-from planning.clearance import inflated_obstacles
-from planning.following import drive_segments, reached_goal, waypoints
-from planning.plan import PlanResult, plan_path
-from planning.spaces import QCAR_TURNING_RADIUS_M, turning_radius
+from fleetslam.planning.clearance import inflated_obstacles
+from fleetslam.planning.following import drive_segments, reached_goal, waypoints
+from fleetslam.planning.plan import PlanResult, plan_path
+from fleetslam.planning.spaces import QCAR_TURNING_RADIUS_M, turning_radius
 
 __all__ = [
     "QCAR_TURNING_RADIUS_M",

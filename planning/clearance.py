@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from slam.occupancy_map import OccupancyMap
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 # A square of unit side whose centre is d away contains a point at distance <= d - 1/2, and every
 # square at distance D has its centre within D + sqrt(2)/2: candidates lie within d + this slack.

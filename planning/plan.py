@@ -23,14 +23,14 @@ import numpy as np
 import ompl.geometric as og
 import ompl.util as ou
 
-from planning.clearance import blocked_cells, cell_clearance, min_clearance
-from planning.planners import PLANNERS
-from planning.spaces import QCAR_TURNING_RADIUS_M, SPACES, SpaceKind, make_space
-from slam.errors import FleetslamError
-from slam.inputs import number
-from slam.map_server import read_map
-from slam.occupancy_map import OccupancyMap
-from slam.output import OutputFolder, prepare_out_dir
+from fleetslam.planning.clearance import blocked_cells, cell_clearance, min_clearance
+from fleetslam.planning.planners import PLANNERS
+from fleetslam.planning.spaces import QCAR_TURNING_RADIUS_M, SPACES, SpaceKind, make_space
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.inputs import number
+from fleetslam.slam.map_server import read_map
+from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.output import OutputFolder, prepare_out_dir
 
 PLAN_FAILED = 3  # exit code of a well-formed request that cannot be met
 MOTION_STEP_CELLS = 0.5  # OMPL checks states this far apart along motions, in cells

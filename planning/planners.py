@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import ompl.geometric as og
 
-from slam.registry import Registry
+from fleetslam.slam.registry import Registry
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import ompl.base as ob
 
-from slam.registry import Registry
+from fleetslam.slam.registry import Registry
 
 # Quanser QCar (../shared/DESIGN.md, hardware facts).
 QCAR_WHEELBASE_M = 0.256

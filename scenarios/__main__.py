@@ -1,5 +1,5 @@
 """``python -m scenarios`` is the ``fleetslam`` command."""
 
-from scenarios.cli import main
+from fleetslam.scenarios.cli import main
 
 main()

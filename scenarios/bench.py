@@ -17,9 +17,9 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from scenarios.experiments.bench_merge import BUILTIN_METHODS
-from scenarios.sweep import run_sweep
-from slam.output import prepare_out_dir
+from fleetslam.scenarios.experiments.bench_merge import BUILTIN_METHODS
+from fleetslam.scenarios.sweep import run_sweep
+from fleetslam.slam.output import prepare_out_dir
 
 
 @dataclass
@@ -40,7 +40,7 @@ class BenchResult:
 def merge_methods_to_rank(methods=()) -> list[str]:
     """The built-in pair methods, then ``methods`` (duplicates dropped), each looked up so that
     an unknown or broken one is a FleetslamError (with "did you mean") before any work."""
-    from merge.methods import pair_method_kind
+    from fleetslam.merge.methods import pair_method_kind
 
     names = list(dict.fromkeys([*BUILTIN_METHODS, *methods]))
     for name in names:
@@ -51,7 +51,7 @@ def merge_methods_to_rank(methods=()) -> list[str]:
 def slam_methods_to_rank(methods=()) -> list[str]:
     """The built-in grid SLAM, then ``methods`` (duplicates dropped), each looked up and its
     options checked (a plug-in must run with its defaults) before any work."""
-    from slam.methods import SLAM_METHODS, check_options
+    from fleetslam.slam.methods import SLAM_METHODS, check_options
 
     names = list(dict.fromkeys(["grid", *methods]))
     for name in names:

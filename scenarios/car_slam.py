@@ -8,10 +8,10 @@ import time
 
 import numpy as np
 
-from scenarios.schema import RobotSpec
-from slam.errors import PluginError
-from slam.methods import SLAM_METHODS
-from slam.occupancy_map import OccupancyMap
+from fleetslam.scenarios.schema import RobotSpec
+from fleetslam.slam.errors import PluginError
+from fleetslam.slam.methods import SLAM_METHODS
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 def make_robot_slam(spec: RobotSpec) -> CarSlam | None:

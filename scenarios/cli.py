@@ -19,8 +19,8 @@ from pathlib import Path
 
 import typer
 
-from scenarios.cli_bench import bench_app
-from scenarios.cli_options import (
+from fleetslam.scenarios.cli_bench import bench_app
+from fleetslam.scenarios.cli_options import (
     MAX_DURATION,
     MAX_R,
     MAX_SEED,
@@ -32,9 +32,9 @@ from scenarios.cli_options import (
     number,
     numbers,
 )
-from scenarios.signals import exit_code_of, sigterm_as_interrupt
-from slam.errors import FleetslamError
-from slam.output import new_out_dir, prepare_out_dir
+from fleetslam.scenarios.signals import exit_code_of, sigterm_as_interrupt
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.output import new_out_dir, prepare_out_dir
 
 try:  # typer >= 0.20 vendors click as typer._click; older typer uses click itself
     from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError
@@ -102,9 +102,9 @@ def run(
     """Run a scenario headless and write its run folder; its path is printed on stdout.
 
     SIGTERM (kill) stops a run like Ctrl-C: the folder is written, exit 143 (130 for Ctrl-C)."""
-    from scenarios.progress import print_summary, progress_bar
-    from scenarios.runner import Runner
-    from scenarios.schema import load_scenario
+    from fleetslam.scenarios.progress import print_summary, progress_bar
+    from fleetslam.scenarios.runner import Runner
+    from fleetslam.scenarios.schema import load_scenario
 
     with reported():
         spec, path = load_scenario(scenario, seed=seed, duration=duration)
@@ -135,7 +135,7 @@ def run(
 @app.command("plugins")
 def list_plugins() -> None:
     """List the SLAM and merge methods: built-ins and plug-ins, with where they come from."""
-    from scenarios.plugins import available_methods
+    from fleetslam.scenarios.plugins import available_methods
 
     for p in available_methods():
         typer.echo(f"{p.kind:<6} {p.name:<24} {p.origin}")
@@ -144,7 +144,7 @@ def list_plugins() -> None:
 @app.command("scenarios")
 def list_scenarios() -> None:
     """List the built-in scenarios."""
-    from scenarios.progress import print_scenarios
+    from fleetslam.scenarios.progress import print_scenarios
 
     with reported():
         print_scenarios()
@@ -180,7 +180,7 @@ def view(
     ),
 ) -> None:
     """Open a run's recording in the rerun viewer (native window, or --web in a browser)."""
-    from scenarios.viewer import serve_web_viewer, view_recording
+    from fleetslam.scenarios.viewer import serve_web_viewer, view_recording
 
     with reported():
         if web:
@@ -215,8 +215,8 @@ def replay(
     ),
 ) -> None:
     """Run the grid SLAM on a real laser log: trajectory.tum, map.yaml/pgm, metrics.json."""
-    from scenarios.progress import replay_progress
-    from slam.replay import replay_log
+    from fleetslam.scenarios.progress import replay_progress
+    from fleetslam.slam.replay import replay_log
 
     if backend not in ("graph", "none"):
         fail(f"--backend is 'graph' or 'none', got {backend!r}")
@@ -269,8 +269,8 @@ def dataset_heterogeneous(
 ) -> None:
     """Drive a scenario once at 10 Hz and build the maps M{r,T} with a table of Ns, m x n, Ct,
     ATE (the cooperative SLAM paper's Table I)."""
-    from scenarios.dataset import RS, TS, build_heterogeneous_dataset
-    from scenarios.progress import dataset_progress
+    from fleetslam.scenarios.dataset import RS, TS, build_heterogeneous_dataset
+    from fleetslam.scenarios.progress import dataset_progress
 
     rs = numbers(r, "--r", 0, MAX_R) or RS
     Ts = numbers(T, "--T", 0, 100) or TS
@@ -324,8 +324,8 @@ def merge_command(
     ),
 ) -> None:
     """Merge occupancy maps into the first map's frame; writes the fused map and merge.json."""
-    from merge.pipeline import merge_files
-    from scenarios.schema import key_values, merge_settings
+    from fleetslam.merge.pipeline import merge_files
+    from fleetslam.scenarios.schema import key_values, merge_settings
 
     named = dict(detector=detector, descriptor=descriptor, estimator=estimator, model=model)
     with reported():
@@ -378,7 +378,7 @@ def plan(
     ),
 ) -> None:
     """Plan a collision-free path on a map with OMPL; exit 3 if none can be found."""
-    from planning.plan import parse_pose, plan_file
+    from fleetslam.planning.plan import parse_pose, plan_file
 
     with reported():
         start_pose, goal_pose = parse_pose(start, "start"), parse_pose(goal, "goal")
@@ -426,7 +426,7 @@ def sweep(
     """Run an experiment's cases (resuming from stored results) and write its report:
     heterogeneous-maps, detectors, msac-vs-ransac, histogram-coverage, loop-closure-robustness,
     merge-methods."""
-    from scenarios.sweep import run_sweep
+    from fleetslam.scenarios.sweep import run_sweep
 
     try:
         with reported():

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import typer
 
-from scenarios.cli_options import MAX_WORKERS, integer
-from scenarios.signals import exit_code_of
-from slam.output import new_out_dir
+from fleetslam.scenarios.cli_options import MAX_WORKERS, integer
+from fleetslam.scenarios.signals import exit_code_of
+from fleetslam.slam.output import new_out_dir
 
 bench_app = typer.Typer(
     no_args_is_help=True, help="Rank merge or SLAM methods (yours by name) beside the built-ins."
@@ -43,8 +43,8 @@ def _bench_command(which: str, doc: str) -> None:
     ) -> None:
         # imported here: scenarios.cli imports this module, and the benchmarks bring the
         # whole testbed, which `fleetslam --help` need not load
-        from scenarios import bench
-        from scenarios.cli import fail, reported
+        from fleetslam.scenarios import bench
+        from fleetslam.scenarios.cli import fail, reported
 
         run = bench.bench_merge if which == "merge" else bench.bench_slam
         try:

@@ -7,9 +7,9 @@ from collections.abc import Callable
 
 import typer
 
-from scenarios.schema import MAX_DURATION
-from slam.errors import FleetslamError
-from slam.inputs import number as checked_number
+from fleetslam.scenarios.schema import MAX_DURATION
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.inputs import number as checked_number
 
 MAX_SEED = 2**32 - 1
 MAX_R = 100.0  # cells per metre (1 cm cells), as the scenario schema's slam.r

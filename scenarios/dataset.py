@@ -27,16 +27,16 @@ from pathlib import Path
 
 import numpy as np
 
-from scenarios.schema import Scenario, load_scenario
-from scenarios.world import build_world
-from sim.floorplans import rasterize
-from slam import se2
-from slam.backend import make_backend
-from slam.errors import FleetslamError
-from slam.evaluation import align_se2, map_score, trajectory_errors
-from slam.grid_slam import make_grid_slam
-from slam.map_server import write_map
-from slam.output import OutputFolder, prepare_out_dir
+from fleetslam.scenarios.schema import Scenario, load_scenario
+from fleetslam.scenarios.world import build_world
+from fleetslam.sim.floorplans import rasterize
+from fleetslam.slam import se2
+from fleetslam.slam.backend import make_backend
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.evaluation import align_se2, map_score, trajectory_errors
+from fleetslam.slam.grid_slam import make_grid_slam
+from fleetslam.slam.map_server import write_map
+from fleetslam.slam.output import OutputFolder, prepare_out_dir
 
 RS = (8, 10, 12, 14, 16, 18, 20)  # cells per metre, the paper's Table I
 TS = (2.5, 2.0, 1.66, 1.25)  # Hz, the paper's Table I and Fig. 1

@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scenarios.schema import FaultSpec, RobotSpec
-from scenarios.world import driver_for
-from sim.world import Simulation
+from fleetslam.scenarios.schema import FaultSpec, RobotSpec
+from fleetslam.scenarios.world import driver_for
+from fleetslam.sim.world import Simulation
 
 
 @dataclass

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from merge.evaluation import transform_error
-from merge.result import Similarity2D
-from scenarios.merging import MergeStage
-from scenarios.robot import RobotRun
-from slam import se2
-from slam.evaluation import map_score
+from fleetslam.merge.evaluation import transform_error
+from fleetslam.merge.result import Similarity2D
+from fleetslam.scenarios.merging import MergeStage
+from fleetslam.scenarios.robot import RobotRun
+from fleetslam.slam import se2
+from fleetslam.slam.evaluation import map_score
 
 REFERENCE_REASON = "the reference map: the others are placed on it, so it has no index of its own"
 

@@ -18,12 +18,12 @@ from multiprocessing.pool import AsyncResult, Pool
 
 import numpy as np
 
-from merge.pipeline import merge_maps
-from merge.relocalization import relocalize
-from merge.result import MergeResult
-from scenarios.robot import RobotRun
-from scenarios.schema import MergeSpec
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.pipeline import merge_maps
+from fleetslam.merge.relocalization import relocalize
+from fleetslam.merge.result import MergeResult
+from fleetslam.scenarios.robot import RobotRun
+from fleetslam.scenarios.schema import MergeSpec
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 def merge_options(spec: MergeSpec) -> dict:

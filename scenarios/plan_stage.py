@@ -13,12 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning.following import reached_goal, waypoints
-from planning.plan import PlanResult, plan_path
-from scenarios.schema import PlanSpec
-from slam import se2
-from slam.errors import FleetslamError
-from slam.occupancy_map import OccupancyMap
+from fleetslam.planning.following import reached_goal, waypoints
+from fleetslam.planning.plan import PlanResult, plan_path
+from fleetslam.scenarios.schema import PlanSpec
+from fleetslam.slam import se2
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 GOAL_TOLERANCE = 0.3  # m: the car counts as arrived within this distance of the goal
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from merge.methods import PAIR_METHODS, load_builtin_methods
-from slam.methods import SLAM_METHODS
+from fleetslam.merge.methods import PAIR_METHODS, load_builtin_methods
+from fleetslam.slam.methods import SLAM_METHODS
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from scenarios.schema import builtin_scenarios, load_scenario
+from fleetslam.scenarios.schema import builtin_scenarios, load_scenario
 
 console = Console(stderr=True, width=None if sys.stderr.isatty() else 110)
 

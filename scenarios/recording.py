@@ -15,8 +15,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from slam import se2
-from slam.occupancy_map import OccupancyMap
+from fleetslam.slam import se2
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 TIMELINE = "sim_time"
 PALETTE = [

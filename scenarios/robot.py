@@ -10,13 +10,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from scenarios.car_slam import CarSlam, make_robot_slam
-from scenarios.faults import CarFaults
-from scenarios.schema import RobotSpec
-from sim.world import SensorFrame
-from slam import se2
-from slam.evaluation import map_score, trajectory_errors
-from slam.occupancy_map import OccupancyMap
+from fleetslam.scenarios.car_slam import CarSlam, make_robot_slam
+from fleetslam.scenarios.faults import CarFaults
+from fleetslam.scenarios.schema import RobotSpec
+from fleetslam.sim.world import SensorFrame
+from fleetslam.slam import se2
+from fleetslam.slam.evaluation import map_score, trajectory_errors
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 @dataclass

@@ -19,26 +19,26 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from merge.result import Similarity2D
-from planning.clearance import inflated_obstacles
-from scenarios.faults import FaultSchedule
-from scenarios.merge_scoring import MergeScoring
-from scenarios.merging import MergeStage, merge_options
-from scenarios.plan_stage import PlanStage
-from scenarios.recording import NullRecording, Recording
-from scenarios.robot import RobotRun
-from scenarios.schema import Scenario
-from scenarios.signals import StopRequest
-from scenarios.world import build_world
-from sim.drivers import PurePursuit
-from sim.floorplans import rasterize
-from sim.world import SensorFrame
-from slam import se2
-from slam.errors import PluginError
-from slam.map_server import write_map
-from slam.occupancy_map import OccupancyMap
-from slam.output import OutputFolder, prepare_out_dir
-from slam.trajectory import write_tum
+from fleetslam.merge.result import Similarity2D
+from fleetslam.planning.clearance import inflated_obstacles
+from fleetslam.scenarios.faults import FaultSchedule
+from fleetslam.scenarios.merge_scoring import MergeScoring
+from fleetslam.scenarios.merging import MergeStage, merge_options
+from fleetslam.scenarios.plan_stage import PlanStage
+from fleetslam.scenarios.recording import NullRecording, Recording
+from fleetslam.scenarios.robot import RobotRun
+from fleetslam.scenarios.schema import Scenario
+from fleetslam.scenarios.signals import StopRequest
+from fleetslam.scenarios.world import build_world
+from fleetslam.sim.drivers import PurePursuit
+from fleetslam.sim.floorplans import rasterize
+from fleetslam.sim.world import SensorFrame
+from fleetslam.slam import se2
+from fleetslam.slam.errors import PluginError
+from fleetslam.slam.map_server import write_map
+from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.output import OutputFolder, prepare_out_dir
+from fleetslam.slam.trajectory import write_tum
 
 PATH_LOG_PERIOD = 1.0  # simulated s between re-logging whole paths
 SERIES_PERIOD = 0.5  # simulated s between samples of odometry and speed in the recording

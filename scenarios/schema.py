@@ -24,12 +24,12 @@ from pydantic import (
     model_validator,
 )
 
-from merge.methods import options_of, pair_method_kind
-from merge.options import TOPOLOGIES, MergeOptions
-from sim.floorplans import FLOORPLANS
-from slam.errors import FleetslamError
-from slam.occupancy_map import check_grid_size
-from slam.registry import one_of
+from fleetslam.merge.methods import options_of, pair_method_kind
+from fleetslam.merge.options import TOPOLOGIES, MergeOptions
+from fleetslam.sim.floorplans import FLOORPLANS
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.occupancy_map import check_grid_size
+from fleetslam.slam.registry import one_of
 
 # Upper bounds where an unbounded value means an endless or impossible run
 MAX_DURATION = 36_000.0  # simulated s (ten hours)
@@ -126,7 +126,10 @@ class SlamSpec(Strict):
 
     @model_validator(mode="after")
     def known_method(self):
-        from slam.methods import SLAM_METHODS, check_options  # the SLAM code only when used
+        from fleetslam.slam.methods import (  # the SLAM code only when used
+            SLAM_METHODS,
+            check_options,
+        )
 
         method = as_value_error(SLAM_METHODS.lookup, self.method)
         as_value_error(check_options, method, self.method, self.options)
@@ -278,7 +281,7 @@ class PlanSpec(Strict):
     @model_validator(mode="after")
     def planner_fits_space(self):
         # imported here: planning brings OMPL and scipy, which `fleetslam --help` need not load
-        from planning.plan import check_planner_space
+        from fleetslam.planning.plan import check_planner_space
 
         as_value_error(check_planner_space, self.planner, self.space)
         return self
@@ -384,7 +387,7 @@ DEFAULT_SCENARIO = "office_3qcars"
 
 def builtin_scenarios() -> dict[str, Path]:
     """Built-in scenario names and their files (shipped with the package)."""
-    folder = resources.files("scenarios") / "builtin"
+    folder = resources.files("fleetslam.scenarios") / "builtin"
     return {Path(str(p)).stem: Path(str(p)) for p in folder.iterdir() if p.name.endswith(".yaml")}
 
 
@@ -410,7 +413,7 @@ def resolve_scenario_path(name_or_path: str | None) -> Path:
 def load_scenario(name_or_path: str | None = None, **overrides) -> tuple[Scenario, Path]:
     """Read and validate a scenario (file path or built-in name); ``overrides`` replace top-level
     keys (seed, duration). Returns the scenario and its file. Raises FleetslamError."""
-    from slam.inputs import read_yaml_mapping
+    from fleetslam.slam.inputs import read_yaml_mapping
 
     path = resolve_scenario_path(name_or_path)
     raw = read_yaml_mapping(path, "scenario", "name, duration, world, robots, ...")

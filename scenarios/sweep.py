@@ -17,9 +17,9 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from scenarios.experiments import Experiment, experiment_named
-from slam.errors import FleetslamError
-from slam.output import strict_json, write_atomic
+from fleetslam.scenarios.experiments import Experiment, experiment_named
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.output import strict_json, write_atomic
 
 
 def case_key(params: dict) -> str:
@@ -206,7 +206,7 @@ class _progress:
             TimeRemainingColumn,
         )
 
-        from scenarios.progress import console
+        from fleetslam.scenarios.progress import console
 
         self.bar = Progress(
             TextColumn("[bold]{task.description}"),

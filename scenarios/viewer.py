@@ -17,8 +17,8 @@ import time
 from pathlib import Path
 from urllib.parse import quote
 
-from scenarios.signals import exit_code_of
-from slam.errors import FleetslamError
+from fleetslam.scenarios.signals import exit_code_of
+from fleetslam.slam.errors import FleetslamError
 
 
 def recording_in(run_dir: Path) -> Path:

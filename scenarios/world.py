@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from scenarios.schema import RobotSpec, Scenario, check_against_world
-from sim.drivers import PurePursuit, Teleop
-from sim.floorplans import floorplan_walls, walls_bounds, walls_from_occupancy
-from sim.lidar import LidarParams
-from sim.qcar import QCarParams
-from sim.world import Simulation
-from slam.errors import FleetslamError
-from slam.map_server import read_world_map
+from fleetslam.scenarios.schema import RobotSpec, Scenario, check_against_world
+from fleetslam.sim.drivers import PurePursuit, Teleop
+from fleetslam.sim.floorplans import floorplan_walls, walls_bounds, walls_from_occupancy
+from fleetslam.sim.lidar import LidarParams
+from fleetslam.sim.qcar import QCarParams
+from fleetslam.sim.world import Simulation
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.map_server import read_world_map
 
 
 def build_world(scenario: Scenario, base_dir: Path) -> tuple[np.ndarray, Simulation]:

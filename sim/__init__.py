@@ -3,8 +3,8 @@
 ``sim`` imports nothing else of fleetslam; it hands out numpy arrays and small dataclasses.
 """
 
-from sim.drivers import PurePursuit, Teleop
-from sim.floorplans import (
+from fleetslam.sim.drivers import PurePursuit, Teleop
+from fleetslam.sim.floorplans import (
     FLOORPLANS,
     ROUTES,
     START_POSES,
@@ -13,9 +13,9 @@ from sim.floorplans import (
     rasterize,
     walls_from_occupancy,
 )
-from sim.lidar import LaserScan, LidarParams, Rplidar, cast_rays
-from sim.qcar import QCar, QCarParams
-from sim.world import Car, SensorFrame, Simulation
+from fleetslam.sim.lidar import LaserScan, LidarParams, Rplidar, cast_rays
+from fleetslam.sim.qcar import QCar, QCarParams
+from fleetslam.sim.world import Car, SensorFrame, Simulation
 
 __all__ = [
     "FLOORPLANS", "ROUTES", "START_POSES", "Car", "LaserScan", "LidarParams", "PurePursuit",

@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import pymunk
 
-from sim.floorplans import rasterize, walls_bounds
-from sim.lidar import LaserScan, LidarParams, Rplidar, mount_poses
-from sim.odometry import Odometry
-from sim.qcar import CAR_TYPE, WALL_TYPE, QCar, QCarParams
+from fleetslam.sim.floorplans import rasterize, walls_bounds
+from fleetslam.sim.lidar import LaserScan, LidarParams, Rplidar, mount_poses
+from fleetslam.sim.odometry import Odometry
+from fleetslam.sim.qcar import CAR_TYPE, WALL_TYPE, QCar, QCarParams
 
 WALL_RADIUS = 0.01  # metres: pymunk wall thickness / 2 (the lidar sees the centre line)
 

@@ -5,7 +5,7 @@ project exception) lives here because SLAM is what makes maps; ``merge`` and ``p
 it from here.
 """
 
-from slam.errors import FleetslamError
-from slam.occupancy_map import OccupancyMap
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 __all__ = ["FleetslamError", "OccupancyMap"]

@@ -31,11 +31,11 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from slam import se2
-from slam.correlative import floor_covariance
-from slam.errors import FleetslamError
-from slam.loop_matcher import LoopMatch, WideWindowMatcher, render_submap
-from slam.pose_graph import (
+from fleetslam.slam import se2
+from fleetslam.slam.correlative import floor_covariance
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.loop_matcher import LoopMatch, WideWindowMatcher, render_submap
+from fleetslam.slam.pose_graph import (
     ROBUST_KERNELS,
     GraphSettings,
     LoopClosure,
@@ -104,7 +104,7 @@ class VerificationSettings:
 
 
 # Submap cells of a back end not told the robot's r. Following r (rather than 0.05 m whatever
-# r is) was measured on the benchmarks/slam.py drives (160 s, seeds 0 and 1, office and loop,
+# r is) was measured on the benchmarks/bench_slam.py drives (160 s, seeds 0 and 1, office and loop,
 # r = 10 and 25): ATE 0.0588 -> 0.0495 m and map IoU 0.767 -> 0.784 on average, better in 6 of
 # the 8 runs (worse: r = 10 office seed 0, 0.069 -> 0.102 m; r = 25 office seed 1, 0.028 ->
 # 0.036 m). At r = 20 the two are the same number, so the Intel result is unchanged.

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from slam import se2
+from fleetslam.slam import se2
 
 
 def sliding_max_pyramid(base: np.ndarray, n_levels: int) -> np.ndarray:

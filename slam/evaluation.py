@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from slam import se2
-from slam.errors import FleetslamError
-from slam.inputs import read_text_file
-from slam.occupancy_map import OccupancyMap
+from fleetslam.slam import se2
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.inputs import read_text_file
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 def align_se2(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from slam.occupancy_map import OccupancyMap
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 LOG_ODDS_HIT = 1.0  # p = 0.73: one hit makes a cell occupied (> 0.65)
 LOG_ODDS_MISS = -0.75  # p = 0.32: two passes make it free (< 0.196)

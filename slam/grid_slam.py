@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slam import se2
-from slam.backend import resolve_backend
-from slam.grid import LogOddsGrid
-from slam.occupancy_map import OccupancyMap
-from slam.scan_matcher import CorrelativeScanMatcher, field_for_scan, voxel_filter
+from fleetslam.slam import se2
+from fleetslam.slam.backend import resolve_backend
+from fleetslam.slam.grid import LogOddsGrid
+from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.scan_matcher import CorrelativeScanMatcher, field_for_scan, voxel_filter
 
 
 @dataclass

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import yaml
 
-from slam.errors import FleetslamError
+from fleetslam.slam.errors import FleetslamError
 
 MAX_TEXT_BYTES = 64 * 2**20  # a YAML or relations file larger than this is not one of ours
 

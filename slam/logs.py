@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slam.errors import FleetslamError
+from fleetslam.slam.errors import FleetslamError
 
 # CARMEN FLASER: 180 degrees starting at -90 (SOURCES.md sec. 1)
 FLASER_FOV = np.pi

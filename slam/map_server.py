@@ -12,10 +12,10 @@ import cv2
 import numpy as np
 import yaml
 
-from slam.errors import FleetslamError
-from slam.inputs import number, read_yaml_mapping
-from slam.occupancy_map import FREE_THRESH, OCCUPIED_THRESH, OccupancyMap, check_grid_size
-from slam.output import write_atomic
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.inputs import number, read_yaml_mapping
+from fleetslam.slam.occupancy_map import FREE_THRESH, OCCUPIED_THRESH, OccupancyMap, check_grid_size
+from fleetslam.slam.output import write_atomic
 
 PGM_OCCUPIED, PGM_FREE, PGM_UNKNOWN = 0, 254, 205
 MODES = ("trinary", "scale", "raw")

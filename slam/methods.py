@@ -18,9 +18,9 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from slam.errors import FleetslamError
-from slam.occupancy_map import OccupancyMap
-from slam.registry import Registry, options_of, plugin_options
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.registry import Registry, options_of, plugin_options
 
 PROTOCOL = ("add_scan", "map", "trajectory")
 TESTBED_OPTIONS = ("sensor_offset", "max_range")  # given by the testbed when taken
@@ -32,7 +32,9 @@ class GridSlamMethod:
 
     def __init__(self, r: float, T: float, sensor_offset=(0.0, 0.0, 0.0),
                  max_range: float = 12.0, backend: str = "graph"):  # fmt: skip
-        from slam.grid_slam import make_grid_slam  # numba kernels: only when a car uses it
+        from fleetslam.slam.grid_slam import (
+            make_grid_slam,  # numba kernels: only when a car uses it
+        )
 
         self.slam = make_grid_slam(
             r, T, backend=backend, sensor_offset=tuple(sensor_offset), max_range=max_range

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slam import se2
-from slam.errors import FleetslamError
+from fleetslam.slam import se2
+from fleetslam.slam.errors import FleetslamError
 
 OCCUPIED_THRESH = 0.65
 FREE_THRESH = 0.196

@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from slam.errors import FleetslamError
+from fleetslam.slam.errors import FleetslamError
 
 
 def prepare_out_dir(path: str | Path, what: str = "--out") -> Path:

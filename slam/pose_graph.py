@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from slam import se2
-from slam.correlative import clip_eigenvalues
-from slam.errors import FleetslamError
+from fleetslam.slam import se2
+from fleetslam.slam.correlative import clip_eigenvalues
+from fleetslam.slam.errors import FleetslamError
 
 ROBUST_KERNELS = {
     "cauchy": gtsam.noiseModel.mEstimator.Cauchy.Create,

@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterable, Mapping
 from importlib.metadata import entry_points
 from typing import TypeVar
 
-from slam.errors import FleetslamError
+from fleetslam.slam.errors import FleetslamError
 
 T = TypeVar("T")
 
@@ -152,9 +152,16 @@ def plugin_options(fn: Callable, skip: Iterable[str], kind: str) -> type:
         )
         fields.append((p.name, object, default) if default is not None else (p.name, object))
     required = [f for f in fields if len(f) == 2]
-    return dataclasses.make_dataclass(
-        f"{getattr(fn, '__name__', 'Plugin')}Options", required + [f for f in fields if len(f) == 3]
-    )
+    # a module-level name, so that options reach the merger's (forked) process by pickle
+    name = f"_PluginOptions{len(_MADE)}"
+    cls = dataclasses.make_dataclass(name, required + [f for f in fields if len(f) == 3])
+    cls.__module__ = __name__
+    _MADE.append(cls)
+    globals()[name] = cls
+    return cls
+
+
+_MADE: list[type] = []  # options classes made from plug-in signatures, by creation order
 
 
 def options_of(cls: type | None, options=None, given: Mapping | None = None, method: str = ""):

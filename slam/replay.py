@@ -7,15 +7,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slam.errors import FleetslamError
-from slam.evaluation import RelationsScore, read_relations, relations_error
-from slam.grid_slam import GridSlam, make_grid_slam
-from slam.inputs import number
-from slam.logs import LaserLog, read_log
-from slam.map_server import write_map
-from slam.occupancy_map import check_grid_size
-from slam.output import OutputFolder, prepare_out_dir
-from slam.trajectory import write_tum
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.evaluation import RelationsScore, read_relations, relations_error
+from fleetslam.slam.grid_slam import GridSlam, make_grid_slam
+from fleetslam.slam.inputs import number
+from fleetslam.slam.logs import LaserLog, read_log
+from fleetslam.slam.map_server import write_map
+from fleetslam.slam.occupancy_map import check_grid_size
+from fleetslam.slam.output import OutputFolder, prepare_out_dir
+from fleetslam.slam.trajectory import write_tum
 
 
 @dataclass

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from slam import correlative, se2
+from fleetslam.slam import correlative, se2
 
 
 @dataclass

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from slam.errors import FleetslamError
-from slam.output import write_atomic
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.output import write_atomic
 
 
 def write_tum(path: str | Path, stamps, poses) -> Path:

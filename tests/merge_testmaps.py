@@ -14,9 +14,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from merge.result import Similarity2D
-from slam import se2
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.result import Similarity2D
+from fleetslam.slam import se2
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 SHIFT = 4  # cv2 sub-pixel bits: walls are drawn at 1/16 cell precision
 
@@ -76,7 +76,7 @@ def floorplan(name: str = "office", rng: np.random.Generator | None = None) -> n
     """Wall segments (N, 4) in metres of the named sim floor plan, or a synthetic plan drawn with
     ``rng`` when sim has no floor plans yet."""
     try:
-        from sim.floorplans import floorplan_walls
+        from fleetslam.sim.floorplans import floorplan_walls
     except ImportError:
         return synthetic_floorplan(rng or np.random.default_rng(0))
     walls = floorplan_walls(name)
@@ -221,7 +221,7 @@ def moved_copy(grid: OccupancyMap, theta: float, shift, factor: float = 1.0, pad
     """A complete copy of ``grid`` in another frame: turned by ``theta`` about its centre, moved by
     ``shift`` (metres) and resampled to ``factor`` times its cell size, with origin 0.
     Returns (copy, truth) where truth maps the copy's frame into grid's frame."""
-    from merge.evaluation import map_centre
+    from fleetslam.merge.evaluation import map_centre
 
     res = grid.resolution * factor
     h, w = (int(np.ceil(n / factor)) + 2 * pad for n in grid.shape)

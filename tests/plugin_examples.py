@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from merge.result import PairEstimate, Similarity2D
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.result import PairEstimate, Similarity2D
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 def identity(a, b, *, rng):

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from merge.methods import PAIR_METHODS, register_merge
-from scenarios.bench import bench_merge, bench_slam
-from slam.errors import FleetslamError
+from fleetslam.merge.methods import PAIR_METHODS, register_merge
+from fleetslam.scenarios.bench import bench_merge, bench_slam
+from fleetslam.slam.errors import FleetslamError
 from tests.plugin_examples import identity
 
 REPO = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "scenarios.cli"]
+CLI = [sys.executable, "-m", "fleetslam.scenarios.cli"]
 MERGE_COLUMNS = set(
     "method kind case seed accepted success false_merge rotation_error_deg translation_error_m "
     "coarse_cell_m seconds".split()

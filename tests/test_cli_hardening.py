@@ -18,11 +18,11 @@ from pathlib import Path
 
 import pytest
 
-from scenarios import viewer as viewer_module
-from scenarios.cli import cli
-from scenarios.viewer import has_display, rerun_command, web_viewer_url
+from fleetslam.scenarios import viewer as viewer_module
+from fleetslam.scenarios.cli import cli
+from fleetslam.scenarios.viewer import has_display, rerun_command, web_viewer_url
 
-CLI = [sys.executable, "-m", "scenarios.cli"]
+CLI = [sys.executable, "-m", "fleetslam.scenarios.cli"]
 NO_DISPLAY = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
 
 
@@ -260,7 +260,7 @@ def test_view_web_serves_on_localhost_and_stops_on_sigterm(tmp_path):
 
 # --- progress of long silent work -----------------------------------------------------------
 def test_dataset_reports_its_progress(tmp_path):
-    from scenarios.dataset import build_heterogeneous_dataset
+    from fleetslam.scenarios.dataset import build_heterogeneous_dataset
 
     calls = []
     res = build_heterogeneous_dataset(
@@ -280,7 +280,7 @@ def test_dataset_reports_its_progress(tmp_path):
 
 
 def test_progress_bar_says_it_is_compiling_until_the_first_step():
-    from scenarios.progress import progress_bar
+    from fleetslam.scenarios.progress import progress_bar
 
     with progress_bar("demo", 10.0) as update:
         task = update.bar.tasks[0]

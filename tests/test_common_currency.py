@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from slam import se2
-from slam.errors import FleetslamError
-from slam.map_server import read_map, write_map
-from slam.occupancy_map import OccupancyMap
-from slam.trajectory import read_tum, write_tum
+from fleetslam.slam import se2
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.map_server import read_map, write_map
+from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.trajectory import read_tum, write_tum
 
 
 def test_compose_with_inverse_is_identity():

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from scenarios.cli import app
-from scenarios.dataset import build_heterogeneous_dataset, is_failure, map_precision
-from slam.map_server import read_map
-from slam.occupancy_map import OccupancyMap
+from fleetslam.scenarios.cli import app
+from fleetslam.scenarios.dataset import build_heterogeneous_dataset, is_failure, map_precision
+from fleetslam.slam.map_server import read_map
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ import pytest
 import yaml
 from rerun.chunk import RrdReader
 
-from scenarios.schema import builtin_scenarios
+from fleetslam.scenarios.schema import builtin_scenarios
 
 # Bounds of the merging issue (translation: one cell of the coarser map, r = 10 here)
 MAX_ROTATION_DEG = 0.5
@@ -30,7 +30,7 @@ def default_run(tmp_path_factory) -> Path:
     path.write_text(yaml.safe_dump(spec))
     out = tmp / "run"
     done = subprocess.run(
-        [sys.executable, "-m", "scenarios", "run", str(path), "--out", str(out)],
+        [sys.executable, "-m", "fleetslam.scenarios", "run", str(path), "--out", str(out)],
         capture_output=True,
         text=True,
     )

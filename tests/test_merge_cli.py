@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from merge.evaluation import transform_error
-from merge.pipeline import map_names, merge_files, merge_maps
-from merge.result import Similarity2D
-from scenarios.cli import app
-from slam.map_server import read_map, write_map
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.evaluation import transform_error
+from fleetslam.merge.pipeline import map_names, merge_files, merge_maps
+from fleetslam.merge.result import Similarity2D
+from fleetslam.scenarios.cli import app
+from fleetslam.slam.map_server import read_map, write_map
+from fleetslam.slam.occupancy_map import OccupancyMap
 from tests.merge_testmaps import crop_pose, render, synthetic_floorplan, truth
 
 SIZE = (11.0, 9.0)

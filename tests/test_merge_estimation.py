@@ -4,9 +4,9 @@ algebra: known transforms recovered from synthetic correspondences with outliers
 import numpy as np
 import pytest
 
-from merge.estimation import SampleConsensus, fit_similarity, required_trials
-from merge.result import Similarity2D
-from slam.errors import FleetslamError
+from fleetslam.merge.estimation import SampleConsensus, fit_similarity, required_trials
+from fleetslam.merge.result import Similarity2D
+from fleetslam.slam.errors import FleetslamError
 
 
 def correspondences(rng, truth, n=150, outliers=0.6, noise=0.01):

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from merge import evaluation as E
-from merge.result import PairResult, Similarity2D
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge import evaluation as E
+from fleetslam.merge.result import PairResult, Similarity2D
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 def test_identity_has_zero_error():

@@ -9,13 +9,13 @@ import json
 import numpy as np
 import pytest
 
-from merge.evaluation import transform_error
-from merge.feature import feature_pair
-from merge.methods import PAIR_METHODS, pair_method, register_pair_method
-from merge.result import Similarity2D
-from merge.verification import verify
-from slam.map_server import read_map
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.evaluation import transform_error
+from fleetslam.merge.feature import feature_pair
+from fleetslam.merge.methods import PAIR_METHODS, pair_method, register_pair_method
+from fleetslam.merge.result import Similarity2D
+from fleetslam.merge.verification import verify
+from fleetslam.slam.map_server import read_map
+from fleetslam.slam.occupancy_map import OccupancyMap
 from tests.conftest import data_file
 from tests.merge_testmaps import crop_pose, render, synthetic_floorplan, truth
 
@@ -184,7 +184,7 @@ def test_registry_rejects_duplicates_and_lists_choices():
     with pytest.raises(ValueError):
         register_pair_method("feature")(lambda a, b, **o: None)
     assert "feature" in PAIR_METHODS
-    from slam.errors import FleetslamError
+    from fleetslam.slam.errors import FleetslamError
 
     with pytest.raises(FleetslamError, match="feature"):
         pair_method("nope")

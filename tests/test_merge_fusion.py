@@ -7,9 +7,9 @@ import itertools
 import numpy as np
 import pytest
 
-from merge.fusion import fuse_hierarchical, fuse_maps, global_frame
-from merge.result import Similarity2D
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.fusion import fuse_hierarchical, fuse_maps, global_frame
+from fleetslam.merge.result import Similarity2D
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 def random_maps(seed=0):

@@ -5,11 +5,11 @@ maps joining late and leaving."""
 import numpy as np
 import pytest
 
-from merge.evaluation import transform_error
-from merge.graph import TopologyGraph, merge_by_graph, place_maps
-from merge.result import PairResult, Similarity2D
-from slam.errors import FleetslamError
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.evaluation import transform_error
+from fleetslam.merge.graph import TopologyGraph, merge_by_graph, place_maps
+from fleetslam.merge.result import PairResult, Similarity2D
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.occupancy_map import OccupancyMap
 from tests.merge_testmaps import crop_pose, free_point, render, synthetic_floorplan, truth
 
 POSES = {

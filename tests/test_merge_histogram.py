@@ -4,9 +4,9 @@ the same, complete area, the same pixel size after resampling from metadata, a s
 import numpy as np
 import pytest
 
-from merge import histogram as H
-from merge.evaluation import transform_error
-from merge.methods import pair_method
+from fleetslam.merge import histogram as H
+from fleetslam.merge.evaluation import transform_error
+from fleetslam.merge.methods import pair_method
 from tests.merge_testmaps import crop_pose, render, synthetic_floorplan, truth
 
 SIZE = (24.0, 18.0)  # crops larger than the 20 x 14 m building: complete maps
@@ -96,7 +96,7 @@ def test_empty_map_is_a_rejected_pair_not_a_crash():
 def test_a_real_complete_map_and_its_moved_copy(data_dir, theta_deg, factor):
     # the AWS small house map (500 x 500 cells of 5 cm) against a complete copy of itself, turned,
     # moved and resampled: the paper's setting of two complete maps of one place
-    from slam.map_server import read_map
+    from fleetslam.slam.map_server import read_map
     from tests.merge_testmaps import moved_copy
 
     a = read_map(data_dir / "maps" / "aws_small_house" / "map.yaml")

@@ -4,9 +4,9 @@ scanning from a few places, matched against the global map gives its pose in the
 import numpy as np
 import pytest
 
-from merge.relocalization import pose_in_frame, relocalize
-from merge.result import Similarity2D
-from slam import se2
+from fleetslam.merge.relocalization import pose_in_frame, relocalize
+from fleetslam.merge.result import Similarity2D
+from fleetslam.slam import se2
 from tests.merge_testmaps import crop_pose, free_point, render, synthetic_floorplan
 
 LOCAL = (12.0, 12.0)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from scenarios.cli import app
-from slam.map_server import write_map
+from fleetslam.scenarios.cli import app
+from fleetslam.slam.map_server import write_map
 from tests.test_planning_plan import GOAL, START, at, room_map
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from planning import drive_segments, reached_goal, waypoints
+from fleetslam.planning import drive_segments, reached_goal, waypoints
 
 
 def test_waypoints_are_evenly_spaced_on_the_path():

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from planning import drive_segments, inflated_obstacles, plan_path
-from planning.clearance import cell_clearance, min_clearance, point_clearance
-from planning.planners import PLANNERS, register_planner
-from planning.spaces import SPACES, register_space, turning_radius
-from slam.errors import FleetslamError
-from slam.occupancy_map import OccupancyMap
+from fleetslam.planning import drive_segments, inflated_obstacles, plan_path
+from fleetslam.planning.clearance import cell_clearance, min_clearance, point_clearance
+from fleetslam.planning.planners import PLANNERS, register_planner
+from fleetslam.planning.spaces import SPACES, register_space, turning_radius
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 RES = 0.05
 
@@ -265,7 +265,7 @@ def test_to_json_has_exactly_the_cli_keys():
 def test_plans_on_a_real_map(data_dir):
     from scipy.spatial import cKDTree
 
-    from slam.map_server import read_map
+    from fleetslam.slam.map_server import read_map
 
     grid = read_map(data_dir / "maps" / "aws_small_house" / "map.yaml")
     # two far-apart cells with room to spare, in the largest region the robot fits in

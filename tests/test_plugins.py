@@ -19,7 +19,8 @@ from fleetslam.slam import se2
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.evaluation import ate_rmse
 from fleetslam.slam.trajectory import read_tum
-from tests.merge_testmaps import crop_pose, render, synthetic_floorplan, truth
+from tests.conftest import data_file
+from tests.merge_testmaps import crop_pose, moved_copy, render, synthetic_floorplan, truth
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
@@ -119,31 +120,44 @@ def test_a_plugin_that_raises_mid_run_is_named_and_the_folder_written(tmp_path):
 
 
 def rotated_pair(seed: int):
+    """Two crops (14 x 11 m, 5 cm cells, free space flooded) of one synthetic building, the
+    second shifted and turned at random; and the true transform."""
     walls = synthetic_floorplan(np.random.default_rng(seed))
     rng = np.random.default_rng(seed + 100)
-    pa = crop_pose((10.0, 7.5), (14.0, 11.0), 0.0)
-    pb = crop_pose((12.0, 8.5), (14.0, 11.0), float(rng.uniform(-np.pi, np.pi)))
-    return (
-        render(walls, pa, (14.0, 11.0), 0.05),
-        render(walls, pb, (14.0, 11.0), 0.05),
-        truth(pa, pb),
-    )
+    size, seeds = (14.0, 11.0), np.array([[5.0, 5.0], [10.0, 7.5], [15.0, 10.0]])
+    pa = crop_pose((10.0, 7.5), size, 0.0)
+    pb = crop_pose((12.0, 8.5), size, float(rng.uniform(-np.pi, np.pi)))
+    a = render(walls, pa, size, 0.05, viewpoints=seeds)
+    return a, render(walls, pb, size, 0.05, viewpoints=seeds), truth(pa, pb)
 
 
-def test_the_mexplore_example_merges_through_the_testbed(monkeypatch):
+def test_the_mexplore_example_is_the_builtin_baseline_as_a_plugin(monkeypatch):
+    """Same algorithm, same seeds: the example gives the built-in baseline's confidence and
+    transform on every pair, and through the testbed it places a moved copy of a real map."""
     monkeypatch.syspath_prepend(str(EXAMPLES / "mexplore_merge"))
     from mexplore_merge import pair
 
+    from fleetslam.merge.baseline import baseline_pair
+
+    for seed in range(3):
+        a, b, _ = rotated_pair(seed)
+        ours = pair(a, b, rng=np.random.default_rng(seed))
+        builtin = baseline_pair(a, b, rng=np.random.default_rng(seed))
+        assert ours.confidence == pytest.approx(builtin.confidence)
+        if builtin.transform is not None and ours.transform is not None:
+            err = transform_error(ours.transform, builtin.transform, b)
+            assert err.rotation_deg < 1e-6 and err.translation_m < 1e-6
     fleetslam.register_merge("test-mexplore", pair)
-    a, b, true = rotated_pair(3)
+    a = fleetslam.read_map(data_file("maps/willow-2010-02-18-0.10.yaml"))
+    b, true = moved_copy(a, 2.0, (1.5, -1.0))  # turned by 2 rad, shifted 1.8 m
     result = fleetslam.merge_maps([a, b], ["a", "b"], rng=np.random.default_rng(0),
                                   method="test-mexplore")  # fmt: skip
     placed = result.maps[1]
     assert placed.merged, placed.reason
     err = transform_error(placed.transform, true, b)
-    assert err.rotation_deg < 1.0 and err.translation_m < 0.15
-    with pytest.raises(FleetslamError, match="did you mean 'min_confidence'"):
-        fleetslam.merge_maps([a, b], ["a", "b"], method="test-mexplore", min_confidenc=2)
+    assert err.rotation_deg < 0.1 and err.translation_m < 0.05
+    with pytest.raises(FleetslamError, match="did you mean 'match_conf'"):
+        fleetslam.merge_maps([a, b], ["a", "b"], method="test-mexplore", match_cof=0.1)
 
 
 def test_a_merge_plugin_that_breaks_its_protocol_is_named():
@@ -156,7 +170,7 @@ def test_a_merge_plugin_that_breaks_its_protocol_is_named():
 @pytest.fixture(scope="module")
 def installed_examples():
     """The two examples installed into this venv (as a user would), removed afterwards."""
-    pip = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation"]
+    pip = [sys.executable, "-m", "pip", "install", "-q", "--no-deps"]
     for name in ("dead_reckoning", "mexplore_merge"):
         subprocess.run([*pip, "-e", str(EXAMPLES / name)], check=True, capture_output=True)
     yield

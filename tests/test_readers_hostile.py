@@ -12,16 +12,16 @@ import sys
 import numpy as np
 import pytest
 
-from merge.pipeline import MIN_MATCH_CELLS, merge_files, merge_maps
-from planning.plan import parse_pose, plan_file
-from scenarios.schema import load_scenario
-from slam.errors import FleetslamError
-from slam.evaluation import read_relations, relations_error
-from slam.inputs import number, read_yaml_mapping
-from slam.logs import read_carmen, read_exp2, read_intel_json
-from slam.map_server import read_map, read_world_map, write_map
-from slam.occupancy_map import OccupancyMap
-from slam.replay import replay_log
+from fleetslam.merge.pipeline import MIN_MATCH_CELLS, merge_files, merge_maps
+from fleetslam.planning.plan import parse_pose, plan_file
+from fleetslam.scenarios.schema import load_scenario
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.evaluation import read_relations, relations_error
+from fleetslam.slam.inputs import number, read_yaml_mapping
+from fleetslam.slam.logs import read_carmen, read_exp2, read_intel_json
+from fleetslam.slam.map_server import read_map, read_world_map, write_map
+from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.replay import replay_log
 
 ROOM = """
 ##########
@@ -199,7 +199,8 @@ def test_opencv_prints_nothing(tmp_path):
     (tmp_path / "junk.png").write_bytes(b"\x89PNG\r\n\x1a\njunkjunkjunk")
     junk = map_yaml(tmp_path, image="junk.png")
     code = (
-        "import sys\nfrom slam.map_server import read_map\nfrom slam.errors import FleetslamError\n"
+        "import sys\nfrom fleetslam.slam.map_server import read_map\n"
+        "from fleetslam.slam.errors import FleetslamError\n"
         "for p in sys.argv[1:]:\n    try:\n        read_map(p)\n"
         "    except FleetslamError:\n        pass\n"
         "import cv2\ncv2.imread(sys.argv[1] + '.missing')\n"
@@ -463,7 +464,7 @@ def test_tiny_maps_at_one_cell_per_metre_merge_or_say_why(n, method):
 def test_no_feature_matches_with_dense_hypotheses_do_not_crash():
     """The case that crashed `_distinct` (zero-size array): no feature match at all, hypotheses
     from the dense fallback only."""
-    from merge.feature import probe_points
+    from fleetslam.merge.feature import probe_points
 
     grid = OccupancyMap.from_occupancy_matrix(np.zeros((5, 8)), 1.0)
     pts = probe_points(grid, np.zeros((0, 2)))

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from scenarios.runner import run_scenario
-from scenarios.schema import parse_scenario
+from fleetslam.scenarios.runner import run_scenario
+from fleetslam.scenarios.schema import parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"

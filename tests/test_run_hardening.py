@@ -18,11 +18,11 @@ import pytest
 import yaml
 from rerun.chunk import RrdReader
 
-from scenarios.runner import Runner
-from scenarios.schema import parse_scenario
-from scenarios.signals import Interrupted, StopRequest
-from slam.errors import FleetslamError
-from slam.output import OutputFolder, prepare_out_dir, strict_json
+from fleetslam.scenarios.runner import Runner
+from fleetslam.scenarios.schema import parse_scenario
+from fleetslam.scenarios.signals import Interrupted, StopRequest
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.output import OutputFolder, prepare_out_dir, strict_json
 
 ROOM = [[0, 0, 8, 0], [8, 0, 8, 6], [8, 6, 0, 6], [0, 6, 0, 0]]
 
@@ -134,7 +134,7 @@ def test_boundary_r_and_T_run(tmp_path):
 
 
 # --- signals, through the CLI ----------------------------------------------------------------
-FLEETSLAM = [sys.executable, "-m", "scenarios"]
+FLEETSLAM = [sys.executable, "-m", "fleetslam.scenarios"]
 
 
 def start_run(tmp_path: Path, duration: float) -> tuple[subprocess.Popen, Path]:
@@ -210,7 +210,7 @@ def test_a_signal_stops_the_loop_at_the_next_check_and_a_second_at_once():
 
 
 def test_atomic_writes_never_replace_a_device_or_pipe_and_keep_the_umask(tmp_path):
-    from slam.output import write_atomic
+    from fleetslam.slam.output import write_atomic
 
     pipe = tmp_path / "pipe"
     os.mkfifo(pipe)

@@ -2,8 +2,8 @@
 
 import pytest
 
-from scenarios.schema import builtin_scenarios, load_scenario, parse_scenario
-from slam.errors import FleetslamError
+from fleetslam.scenarios.schema import builtin_scenarios, load_scenario, parse_scenario
+from fleetslam.slam.errors import FleetslamError
 
 BASE = {
     "name": "t",
@@ -68,8 +68,8 @@ def test_every_builtin_scenario_validates():
 def test_builtin_routes_clear_the_walls():
     """Every leg of every built-in route keeps 0.3 m from the walls (a QCar is 0.19 m wide),
     except office_faults' qcar4, which drives into a wall on purpose."""
-    from scenarios.world import world_walls
-    from sim.floorplans import route_clearance
+    from fleetslam.scenarios.world import world_walls
+    from fleetslam.sim.floorplans import route_clearance
 
     for name in builtin_scenarios():
         spec, path = load_scenario(name)

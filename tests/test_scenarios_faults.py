@@ -4,11 +4,11 @@ say what happened."""
 import numpy as np
 import pytest
 
-from scenarios.faults import CarFaults
-from scenarios.robot import RobotRun
-from scenarios.runner import Every, run_scenario
-from scenarios.schema import FaultSpec, load_scenario, parse_scenario
-from slam.occupancy_map import OccupancyMap
+from fleetslam.scenarios.faults import CarFaults
+from fleetslam.scenarios.robot import RobotRun
+from fleetslam.scenarios.runner import Every, run_scenario
+from fleetslam.scenarios.schema import FaultSpec, load_scenario, parse_scenario
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 def robot_with(**faults) -> RobotRun:

@@ -13,7 +13,7 @@ import pytest
 import yaml
 from rerun.chunk import RrdReader
 
-FLEETSLAM = [sys.executable, "-m", "scenarios"]
+FLEETSLAM = [sys.executable, "-m", "fleetslam.scenarios"]
 
 SHORT = {
     "name": "short_loop",

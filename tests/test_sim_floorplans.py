@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sim.floorplans import (
+from fleetslam.sim.floorplans import (
     FLOORPLANS,
     ROUTES,
     START_POSES,
@@ -173,8 +173,8 @@ def test_real_map_server_map_becomes_walls_the_lidar_sees():
     path = data_file("maps/willow-2010-02-18-0.10.yaml")
     from scipy import ndimage
 
-    from sim.lidar import cast_rays
-    from slam.map_server import read_map
+    from fleetslam.sim.lidar import cast_rays
+    from fleetslam.slam.map_server import read_map
 
     grid = read_map(path)
     walls = walls_from_occupancy(grid.occupied, grid.resolution, grid.origin[:2])

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from sim.floorplans import floorplan_walls
-from sim.lidar import (
+from fleetslam.sim.floorplans import floorplan_walls
+from fleetslam.sim.lidar import (
     LaserScan,
     LidarParams,
     Rplidar,

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from sim.drivers import PurePursuit, Teleop
-from sim.floorplans import ROUTES, START_POSES, floorplan_walls, rotate_route
-from sim.lidar import LidarParams
-from sim.qcar import QCarParams
-from sim.world import SensorFrame, Simulation
+from fleetslam.sim.drivers import PurePursuit, Teleop
+from fleetslam.sim.floorplans import ROUTES, START_POSES, floorplan_walls, rotate_route
+from fleetslam.sim.lidar import LidarParams
+from fleetslam.sim.qcar import QCarParams
+from fleetslam.sim.world import SensorFrame, Simulation
 
 BOX = np.array([[0, 0, 10, 0], [10, 0, 10, 6], [10, 6, 0, 6], [0, 6, 0, 0]], float)
 QUIET = dict(slip_noise=0.0, gyro_noise=0.0, gyro_bias=0.0)

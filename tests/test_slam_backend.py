@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from slam import se2
-from slam.backend import LoopClosure, SlamBackend, make_backend
-from slam.errors import FleetslamError
+from fleetslam.slam import se2
+from fleetslam.slam.backend import LoopClosure, SlamBackend, make_backend
+from fleetslam.slam.errors import FleetslamError
 from tests.slam_loop_world import ROOM, loop_path, scan
 
 ODOM_INFO = np.diag([400.0, 400.0, 2500.0])

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from slam import se2
-from slam.grid import LOG_ODDS_HIT, LOG_ODDS_MISS, LogOddsGrid
-from slam.grid_slam import GridSlam, make_grid_slam
-from slam.scan_matcher import CorrelativeScanMatcher, field_for_scan, voxel_filter
+from fleetslam.slam import se2
+from fleetslam.slam.grid import LOG_ODDS_HIT, LOG_ODDS_MISS, LogOddsGrid
+from fleetslam.slam.grid_slam import GridSlam, make_grid_slam
+from fleetslam.slam.scan_matcher import CorrelativeScanMatcher, field_for_scan, voxel_filter
 from tests.conftest import data_file
 
 # a 10 m x 6 m room with a box and a slanted wall: (x1, y1, x2, y2) segments, metres
@@ -119,7 +119,7 @@ def test_scan_matcher_recovers_a_known_offset(seed):
 
 
 def _intel_gfs_scans(n):
-    from slam.logs import read_carmen
+    from fleetslam.slam.logs import read_carmen
 
     log = read_carmen(data_file("carmen/intel.gfs.log"))
     return log.scans[:n]
@@ -270,7 +270,7 @@ def test_with_the_graph_back_end_a_loop_closes_and_the_map_follows():
 
 
 def test_factory_rejects_an_unknown_back_end():
-    from slam.errors import FleetslamError
+    from fleetslam.slam.errors import FleetslamError
 
     with pytest.raises(FleetslamError, match="back end"):
         make_grid_slam(20, 2.5, backend="magic")

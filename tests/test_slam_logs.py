@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from slam import se2
-from slam.errors import FleetslamError
-from slam.evaluation import (
+from fleetslam.slam import se2
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.evaluation import (
     Relations,
     align_se2,
     ate_rmse,
@@ -17,10 +17,10 @@ from slam.evaluation import (
     relations_error,
     rpe,
 )
-from slam.logs import read_carmen, read_exp2, read_intel_json
-from slam.occupancy_map import OccupancyMap
-from slam.replay import replay_log
-from slam.trajectory import read_tum
+from fleetslam.slam.logs import read_carmen, read_exp2, read_intel_json
+from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.replay import replay_log
+from fleetslam.slam.trajectory import read_tum
 from tests.conftest import data_file
 
 need = data_file  # a real log or relations file; the test skips without it
@@ -193,7 +193,7 @@ def test_replay_of_a_short_real_log_writes_exact_timestamps(tmp_path):
 def test_replay_cli_smoke(tmp_path):
     from typer.testing import CliRunner
 
-    from scenarios.cli import app
+    from fleetslam.scenarios.cli import app
 
     log = need("carmen/intel-raw-odometry.log")
     short = tmp_path / "short.log"

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from scenarios.experiments.loop_protocol import loop_pairs, robustness_trial
-from slam import se2
-from slam.logs import read_carmen
-from slam.loop_matcher import WideWindowMatcher, max_pyramid, render_submap
+from fleetslam.scenarios.experiments.loop_protocol import loop_pairs, robustness_trial
+from fleetslam.slam import se2
+from fleetslam.slam.logs import read_carmen
+from fleetslam.slam.loop_matcher import WideWindowMatcher, max_pyramid, render_submap
 from tests.slam_loop_world import CORRIDOR, ROOM, scan
 
 
@@ -88,7 +88,7 @@ def test_real_intel_revisit_from_large_error(intel):
 
 
 def test_success_rates_on_simulated_revisits():
-    from scenarios.experiments.loop_protocol import success_rates
+    from fleetslam.scenarios.experiments.loop_protocol import success_rates
     from tests.slam_loop_world import loop_path
 
     rng = np.random.default_rng(7)
@@ -106,7 +106,7 @@ def test_success_rates_on_simulated_revisits():
 
 
 def test_match_covariance_is_large_along_a_corridor():
-    from slam.loop_matcher import match_covariance
+    from fleetslam.slam.loop_matcher import match_covariance
 
     ref = np.array([[x, 1.0, 0.0] for x in (-1.5, 0.0, 1.5)])
     grid = render_submap(ref, [scan(CORRIDOR, p, max_range=6.0) for p in ref], 0.05)

@@ -6,9 +6,9 @@ import json
 from dask import distributed
 from typer.testing import CliRunner
 
-from scenarios.cli import app
-from scenarios.sweep import CaseStore, case_key, run_sweep
-from slam.output import strict_json
+from fleetslam.scenarios.cli import app
+from fleetslam.scenarios.sweep import CaseStore, case_key, run_sweep
+from fleetslam.slam.output import strict_json
 
 EXP = "histogram-coverage"  # reduced form: one 15 s drive, one SLAM map, a histogram merge
 
@@ -125,7 +125,7 @@ def test_sweep_killed_midway_resumes_without_redoing_finished_cases(tmp_path):
 def test_a_case_that_raises_is_reported_and_not_stored(tmp_path, monkeypatch):
     from dataclasses import replace
 
-    from scenarios import experiments
+    from fleetslam.scenarios import experiments
 
     exp = experiments.EXPERIMENTS[EXP]
 

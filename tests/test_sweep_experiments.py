@@ -4,9 +4,9 @@ import csv
 
 import pytest
 
-from scenarios.experiments import EXPERIMENTS, Experiment, experiment_named, register
-from scenarios.sweep import run_sweep
-from slam.errors import FleetslamError
+from fleetslam.scenarios.experiments import EXPERIMENTS, Experiment, experiment_named, register
+from fleetslam.scenarios.sweep import run_sweep
+from fleetslam.slam.errors import FleetslamError
 
 
 @pytest.mark.parametrize("name", list(EXPERIMENTS))
@@ -27,7 +27,7 @@ def test_experiment_reduced_form_writes_tables_figures_report(name, tmp_path):
 
 def test_reports_quote_the_papers():
     # the published numbers beside ours, where the paper texts kept them
-    from scenarios.experiments import PAPER_COVERAGE, PAPER_NS, PAPER_SIZE
+    from fleetslam.scenarios.experiments import PAPER_COVERAGE, PAPER_NS, PAPER_SIZE
 
     assert PAPER_NS[2.5] == 204 and PAPER_SIZE[20] == "620 x 680"
     assert PAPER_COVERAGE["exp1"]["overlap"] == (169804, 92.2)

@@ -3,12 +3,12 @@ checked when built, an unknown name or option is one line with "did you mean".""
 
 import pytest
 
-from merge.feature import FeatureOptions, brute_force
-from merge.options import MergeOptions
-from merge.verification import MIN_ACCEPTANCE, MIN_INLIERS
-from scenarios.schema import key_values, parse_scenario
-from slam.errors import FleetslamError
-from slam.registry import Registry
+from fleetslam.merge.feature import FeatureOptions, brute_force
+from fleetslam.merge.options import MergeOptions
+from fleetslam.merge.verification import MIN_ACCEPTANCE, MIN_INLIERS
+from fleetslam.scenarios.schema import key_values, parse_scenario
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.registry import Registry
 
 BASE = {
     "name": "t",

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from scenarios.experiments import (
+from fleetslam.scenarios.experiments import (
     bench_merge,
     bench_slam,
     detectors,
@@ -32,9 +32,9 @@ from scenarios.experiments import (
     merge_methods,
     msac_vs_ransac,
 )
-from scenarios.experiments.heterogeneous_maps import PAPER_NS, PAPER_SIZE
-from scenarios.experiments.histogram_coverage import PAPER_COVERAGE
-from slam.registry import Registry
+from fleetslam.scenarios.experiments.heterogeneous_maps import PAPER_NS, PAPER_SIZE
+from fleetslam.scenarios.experiments.histogram_coverage import PAPER_COVERAGE
+from fleetslam.slam.registry import Registry
 
 __all__ = [
     "BENCHMARKS",

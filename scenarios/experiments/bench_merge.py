@@ -29,22 +29,22 @@ from pathlib import Path
 
 import numpy as np
 
-from merge.evaluation import map_centre, transform_error
-from merge.methods import pair_method
-from merge.result import Similarity2D
-from scenarios.experiments.inputs import rng_for
-from scenarios.experiments.loop_closure_robustness import data_dir
-from scenarios.experiments.map_pairs import (
+from fleetslam.merge.evaluation import map_centre, transform_error
+from fleetslam.merge.methods import pair_method
+from fleetslam.merge.result import Similarity2D
+from fleetslam.scenarios.experiments.inputs import rng_for
+from fleetslam.scenarios.experiments.loop_closure_robustness import data_dir
+from fleetslam.scenarios.experiments.map_pairs import (
     crop_pose,
     route_points,
     window_map,
     window_maps,
 )
-from scenarios.experiments.report import md_table, median, write_csv
-from sim.floorplans import floorplan_walls, walls_bounds
-from slam.errors import PluginError
-from slam.map_server import read_map
-from slam.output import OutputFolder
+from fleetslam.scenarios.experiments.report import md_table, median, write_csv
+from fleetslam.sim.floorplans import floorplan_walls, walls_bounds
+from fleetslam.slam.errors import PluginError
+from fleetslam.slam.map_server import read_map
+from fleetslam.slam.output import OutputFolder
 
 BUILTIN_METHODS = ("feature", "histogram", "baseline")
 MAX_ROTATION_DEG = 0.5  # success: rotation error at most this

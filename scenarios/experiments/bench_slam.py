@@ -23,16 +23,16 @@ import time
 import numpy as np
 import yaml
 
-from scenarios.experiments.loop_closure_robustness import data_dir
-from scenarios.experiments.report import md_table, mean, median, write_csv
-from scenarios.runner import run_scenario
-from scenarios.schema import parse_scenario, resolve_scenario_path
-from sim.lidar import LaserScan
-from slam.errors import FleetslamError, PluginError
-from slam.evaluation import read_relations, relations_error
-from slam.logs import read_log
-from slam.methods import SLAM_METHODS
-from slam.output import OutputFolder
+from fleetslam.scenarios.experiments.loop_closure_robustness import data_dir
+from fleetslam.scenarios.experiments.report import md_table, mean, median, write_csv
+from fleetslam.scenarios.runner import run_scenario
+from fleetslam.scenarios.schema import parse_scenario, resolve_scenario_path
+from fleetslam.sim.lidar import LaserScan
+from fleetslam.slam.errors import FleetslamError, PluginError
+from fleetslam.slam.evaluation import read_relations, relations_error
+from fleetslam.slam.logs import read_log
+from fleetslam.slam.methods import SLAM_METHODS
+from fleetslam.slam.output import OutputFolder
 
 SCENARIOS = ("office_3qcars", "loop_qcar")
 RT_PAIRS = [(20.0, 2.5), (10.0, 1.25)]  # (r cells/m, T Hz) given to every car

@@ -12,17 +12,23 @@ from pathlib import Path
 
 import numpy as np
 
-from merge.evaluation import (
+from fleetslam.merge.evaluation import (
     inlier_precision,
     pipeline_seconds,
     rotation_rmse_deg,
     transform_error,
 )
-from merge.methods import pair_method
-from scenarios.dataset import RS, TS
-from scenarios.experiments.inputs import DRIVE_S, SCENARIO, map_to_truth, rng_for, slam_map
-from scenarios.experiments.map_pairs import turned_copy
-from scenarios.experiments.report import (
+from fleetslam.merge.methods import pair_method
+from fleetslam.scenarios.dataset import RS, TS
+from fleetslam.scenarios.experiments.inputs import (
+    DRIVE_S,
+    SCENARIO,
+    map_to_truth,
+    rng_for,
+    slam_map,
+)
+from fleetslam.scenarios.experiments.map_pairs import turned_copy
+from fleetslam.scenarios.experiments.report import (
     finish_report,
     md_table,
     mean,

@@ -10,9 +10,15 @@ from collections import defaultdict
 from dataclasses import asdict
 from pathlib import Path
 
-from scenarios.dataset import FAIL_ATE_M, FAIL_PRECISION, RS, TS
-from scenarios.experiments.inputs import DRIVE_S, SCENARIO, slam_map
-from scenarios.experiments.report import finish_report, md_table, median, pyplot, save_figure
+from fleetslam.scenarios.dataset import FAIL_ATE_M, FAIL_PRECISION, RS, TS
+from fleetslam.scenarios.experiments.inputs import DRIVE_S, SCENARIO, slam_map
+from fleetslam.scenarios.experiments.report import (
+    finish_report,
+    md_table,
+    median,
+    pyplot,
+    save_figure,
+)
 
 # Sunil et al. 2022, Table I as extracted: Ns and m x n for T ~ 2.5, 2, 1.66 Hz (the T = 1.25
 # column, and the values of Fig. 1 (Ct), are not in the text). r = 8 at 1.66 Hz is "NA".

@@ -12,12 +12,18 @@ from pathlib import Path
 
 import numpy as np
 
-from merge.evaluation import pixel_coverage, transform_error
-from merge.methods import pair_method
-from merge.result import Similarity2D
-from scenarios.experiments.inputs import DRIVE_S, SCENARIO, map_to_truth, rng_for, slam_map
-from scenarios.experiments.map_pairs import grid_from_raster, turned_copy
-from scenarios.experiments.report import (
+from fleetslam.merge.evaluation import pixel_coverage, transform_error
+from fleetslam.merge.methods import pair_method
+from fleetslam.merge.result import Similarity2D
+from fleetslam.scenarios.experiments.inputs import (
+    DRIVE_S,
+    SCENARIO,
+    map_to_truth,
+    rng_for,
+    slam_map,
+)
+from fleetslam.scenarios.experiments.map_pairs import grid_from_raster, turned_copy
+from fleetslam.scenarios.experiments.report import (
     finish_report,
     md_table,
     mean,
@@ -25,7 +31,7 @@ from scenarios.experiments.report import (
     pyplot,
     save_figure,
 )
-from sim.floorplans import free_space_mask, rasterize
+from fleetslam.sim.floorplans import free_space_mask, rasterize
 
 PAPER_COVERAGE = {
     "exp1": {

@@ -7,8 +7,8 @@ import functools
 
 import numpy as np
 
-from merge.result import Similarity2D
-from scenarios.dataset import cached_drive, map_log_aligned
+from fleetslam.merge.result import Similarity2D
+from fleetslam.scenarios.dataset import cached_drive, map_log_aligned
 
 SCENARIO = "loop_qcar"  # one QCar, two-lane ring corridor (the paper's single-robot data set)
 DRIVE_S = 80.0  # the paper's Ns = 204 at T = 2.5 Hz is about 82 s of scans

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from scenarios.dataset import cached_drive
-from scenarios.experiments.inputs import SCENARIO, rng_for
-from scenarios.experiments.loop_protocol import (
+from fleetslam.scenarios.dataset import cached_drive
+from fleetslam.scenarios.experiments.inputs import SCENARIO, rng_for
+from fleetslam.scenarios.experiments.loop_protocol import (
     JOINT_LEVELS,
     PAPER_JOINT,
     PAPER_SIGMA_T,
@@ -26,10 +26,16 @@ from scenarios.experiments.loop_protocol import (
     loop_pairs,
     success_rates,
 )
-from scenarios.experiments.report import finish_report, md_table, median, pyplot, save_figure
-from slam.errors import FleetslamError
-from slam.logs import read_carmen
-from slam.se2 import transform_points
+from fleetslam.scenarios.experiments.report import (
+    finish_report,
+    md_table,
+    median,
+    pyplot,
+    save_figure,
+)
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.logs import read_carmen
+from fleetslam.slam.se2 import transform_points
 
 LOOP_DRIVE_S = 120.0  # one and a half laps of the ring: revisits 30 s or more apart
 TRIALS_PER_CASE = 10

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slam import se2
-from slam.loop_matcher import LikelihoodGrid, WideWindowMatcher, render_submap
+from fleetslam.slam import se2
+from fleetslam.slam.loop_matcher import LikelihoodGrid, WideWindowMatcher, render_submap
 
 # Corso & Zakhor 2013, the three success-rate tables (percent).
 PAPER_SIGMA_T = {

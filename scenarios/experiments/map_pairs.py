@@ -17,10 +17,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from merge.result import Similarity2D
-from sim.floorplans import ROUTES, floorplan_walls, free_space_mask, rasterize, walls_bounds
-from slam import se2
-from slam.occupancy_map import OccupancyMap
+from fleetslam.merge.result import Similarity2D
+from fleetslam.sim.floorplans import (
+    ROUTES,
+    floorplan_walls,
+    free_space_mask,
+    rasterize,
+    walls_bounds,
+)
+from fleetslam.slam import se2
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 def crop_pose(centre, size, theta: float) -> np.ndarray:

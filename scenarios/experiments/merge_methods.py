@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from merge.evaluation import transform_error
-from merge.pipeline import merge_maps
-from scenarios.experiments.inputs import rng_for
-from scenarios.experiments.map_pairs import window_maps
-from scenarios.experiments.report import (
+from fleetslam.merge.evaluation import transform_error
+from fleetslam.merge.pipeline import merge_maps
+from fleetslam.scenarios.experiments.inputs import rng_for
+from fleetslam.scenarios.experiments.map_pairs import window_maps
+from fleetslam.scenarios.experiments.report import (
     finish_report,
     md_table,
     mean,

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slam.output import OutputFolder, write_atomic
+from fleetslam.slam.output import OutputFolder, write_atomic
 
 
 def pyplot():

@@ -1,6 +1,6 @@
 """Simulator speed: lidar ms per scan and the real-time factor of 4 QCars in the office.
 
-Run: .venv/bin/python benchmarks/sim.py [--seconds 60] [--repeats 3]
+Run: .venv/bin/python benchmarks/bench_sim.py [--seconds 60] [--repeats 3]
 
 Prints medians. Wall-clock figures depend on what else the machine runs (the load average is
 printed); CPU-time figures (process_time) are the same measurement without the waiting.
@@ -10,35 +10,30 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-# run as a script, this file's folder heads sys.path and "sim" would import this very file
-_here = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from scenarios.recording import Recording  # noqa: E402
-from sim.drivers import PurePursuit  # noqa: E402
-from sim.floorplans import (  # noqa: E402
+from fleetslam.scenarios.recording import Recording
+from fleetslam.sim.drivers import PurePursuit
+from fleetslam.sim.floorplans import (
     ROUTES,
     START_POSES,
     floorplan_walls,
     rotate_route,
     walls_from_occupancy,
 )
-from sim.lidar import (  # noqa: E402
+from fleetslam.sim.lidar import (
     LidarParams,
     Rplidar,
     cast_brute_force,
     cast_rays,
     cast_rays_numpy,
 )
-from sim.world import Simulation  # noqa: E402
-from slam import se2  # noqa: E402
+from fleetslam.sim.world import Simulation
+from fleetslam.slam import se2
 
 N_BEAMS = 800
 
@@ -97,10 +92,16 @@ def segments_table() -> list[tuple[str, int, float, float]]:
         ("office", floorplan_walls("office")),
         ("office, walls cut in 4", split_segments(floorplan_walls("office"), 4)),
     ]
-    willow = _here.parent / ".." / "shared" / "data" / "maps" / "willow-2010-02-18-0.10.yaml"
+    willow = (
+        Path(__file__).resolve().parents[2]
+        / "shared"
+        / "data"
+        / "maps"
+        / "willow-2010-02-18-0.10.yaml"
+    )
     willow = Path(os.environ.get("FLEETSLAM_DATA", willow.parents[1])) / "maps" / willow.name
     if willow.exists():
-        from slam.map_server import read_map
+        from fleetslam.slam.map_server import read_map
 
         grid = read_map(willow)
         walls = walls_from_occupancy(grid.occupied, grid.resolution, grid.origin[:2])

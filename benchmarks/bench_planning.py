@@ -1,7 +1,7 @@
 """Planning speed and path quality for every planner and state space, on the office floor plan
 and on the real map_server maps in ../shared/data/maps. Prints a table of medians over seeds.
 
-    .venv/bin/python benchmarks/planning.py [--seeds 5] [--time 10] [--rrtstar-time 1]
+    .venv/bin/python benchmarks/bench_planning.py [--seeds 5] [--time 10] [--rrtstar-time 1]
 
 Start and goal: on the office, documented fixed points (south-west room S1 to the north-east room
 N3, across the corridor); on the real maps, two far-apart cells of the largest region where the
@@ -12,31 +12,24 @@ sensitive to a shared machine's load; ``clear m``: the smallest clearance of any
 always spends its whole time limit, by design, and is not run on the asymmetric Dubins space.
 """
 
-# ruff: noqa: E402  (sys.path is fixed before the package imports, see below)
 from __future__ import annotations
 
 import argparse
 import os
 import statistics
-import sys
 import time
 from pathlib import Path
-
-# Run as a script, this file's folder comes first on sys.path and "planning" would import this
-# very file instead of the package.
-_HERE = str(Path(__file__).resolve().parent)
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(_HERE)]
 
 import cv2
 import numpy as np
 
-from planning import plan_path
-from planning.clearance import blocked_cells, cell_clearance
-from planning.planners import PLANNERS
-from planning.spaces import SPACES
-from slam.errors import FleetslamError
-from slam.map_server import read_map
-from slam.occupancy_map import OccupancyMap
+from fleetslam.planning import plan_path
+from fleetslam.planning.clearance import blocked_cells, cell_clearance
+from fleetslam.planning.planners import PLANNERS
+from fleetslam.planning.spaces import SPACES
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.map_server import read_map
+from fleetslam.slam.occupancy_map import OccupancyMap
 
 DATA = Path(os.environ.get("FLEETSLAM_DATA", Path(__file__).resolve().parents[2] / "shared/data"))
 REAL_MAPS = ["willow-2010-02-18-0.10", "depot", "warehouse", "tb3_sandbox", "aws_small_house/map"]
@@ -47,7 +40,7 @@ ENDPOINT_EXTRA = 0.1  # automatic start and goal keep this much more from walls
 
 def office_map(resolution: float = 0.05) -> OccupancyMap:
     """The ground-truth office floor: free inside the building, occupied walls, unknown outside."""
-    from sim.floorplans import floorplan_walls, free_space_mask, rasterize
+    from fleetslam.sim.floorplans import floorplan_walls, free_space_mask, rasterize
 
     occupied, origin = rasterize(floorplan_walls("office"), resolution)
     inside = free_space_mask(occupied, resolution, origin, OFFICE_START)

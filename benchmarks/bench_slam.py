@@ -1,6 +1,6 @@
 """Grid SLAM benchmark: speed and accuracy in simulation, the Intel relations error, real maps.
 
-    .venv/bin/python benchmarks/slam.py [--out DIR] [--quick] [--skip-maps]
+    .venv/bin/python benchmarks/bench_slam.py [--out DIR] [--quick] [--skip-maps]
 
 Prints three tables:
 1. simulation (office, loop; r = 20, T = 2.5, 800 beams, default noise; two seeds): median
@@ -19,22 +19,17 @@ Timings are medians on a shared machine: compare rows of one run, not across run
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
-# run as a script, this file's folder comes first on sys.path and its name would hide the
-# ``slam`` package
-sys.path = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+import cv2
+import numpy as np
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
-
-from slam import se2  # noqa: E402
-from slam.backend import make_backend  # noqa: E402
-from slam.evaluation import ate_rmse, map_iou  # noqa: E402
-from slam.grid_slam import make_grid_slam  # noqa: E402
-from slam.replay import replay_log  # noqa: E402
+from fleetslam.slam import se2
+from fleetslam.slam.backend import make_backend
+from fleetslam.slam.evaluation import ate_rmse, map_iou
+from fleetslam.slam.grid_slam import make_grid_slam
+from fleetslam.slam.replay import replay_log
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 GMAPPING = "0.036 +- 0.027 m / 0.42 +- 0.46 deg (90-relation subset, SOURCES.md)"
@@ -43,11 +38,11 @@ CARTOGRAPHER = "0.0229 +- 0.0239 m / 0.453 +- 1.335 deg (full log, Hess et al. 2
 
 def simulate(plan: str, seed: int, duration: float, backend: bool, r: float = 20, T: float = 2.5):
     """Drive one QCar round ``plan`` and run GridSlam on its scans; returns a result row."""
-    from sim.drivers import PurePursuit
-    from sim.floorplans import ROUTES, START_POSES, floorplan_walls, rotate_route
-    from sim.lidar import LidarParams
-    from sim.qcar import QCarParams
-    from sim.world import Simulation
+    from fleetslam.sim.drivers import PurePursuit
+    from fleetslam.sim.floorplans import ROUTES, START_POSES, floorplan_walls, rotate_route
+    from fleetslam.sim.lidar import LidarParams
+    from fleetslam.sim.qcar import QCarParams
+    from fleetslam.sim.world import Simulation
 
     sim = Simulation(floorplan_walls(plan), 0.01, np.random.default_rng(seed))
     start = np.array(START_POSES[plan][0])

@@ -1,7 +1,7 @@
 """Benchmark of the pair methods (feature, histogram, baseline) and of merging six maps: time and
 error against ground truth, medians. Run from the repo root:
 
-    .venv/bin/python benchmarks/merge.py [--trials N] [--seed S] [--quick]
+    .venv/bin/python benchmarks/bench_merge.py [--trials N] [--seed S] [--quick]
 
 (a) simulated maps: crops (13 x 10 m) of sim's office floor plan, rendered straight from its
     walls at every resolution pair from {8, 10, 16, 20, 25} cells/m, b rotated by a random
@@ -36,12 +36,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from merge.evaluation import transform_error  # noqa: E402
-from merge.methods import pair_method  # noqa: E402
-from merge.pipeline import merge_maps  # noqa: E402
-from slam import se2  # noqa: E402
-from slam.map_server import read_map  # noqa: E402
-from slam.occupancy_map import OccupancyMap  # noqa: E402
+from fleetslam.merge.evaluation import transform_error  # noqa: E402
+from fleetslam.merge.methods import pair_method  # noqa: E402
+from fleetslam.merge.pipeline import merge_maps  # noqa: E402
+from fleetslam.slam import se2  # noqa: E402
+from fleetslam.slam.map_server import read_map  # noqa: E402
+from fleetslam.slam.occupancy_map import OccupancyMap  # noqa: E402
 from tests.merge_testmaps import crop_pose, floorplan, render, truth  # noqa: E402
 
 RESOLUTIONS = (8, 10, 16, 20, 25)
@@ -51,7 +51,7 @@ METHODS = ("feature", "histogram", "baseline")
 
 
 def office():
-    from sim.floorplans import ROUTES
+    from fleetslam.sim.floorplans import ROUTES
 
     return floorplan("office"), np.asarray(ROUTES["office"], float)
 
