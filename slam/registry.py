@@ -19,6 +19,8 @@ import dataclasses
 import difflib
 import importlib
 import inspect
+import os
+import sys
 from collections.abc import Callable, Iterable, Mapping
 from importlib.metadata import entry_points
 from typing import TypeVar
@@ -107,6 +109,8 @@ def import_object(spec: str, kind: str):
     module, _, attribute = spec.partition(":")
     if not module or not attribute:
         raise FleetslamError(f"{kind} {spec!r}: write a plug-in as 'package.module:attribute'")
+    if os.getcwd() not in sys.path:  # as ``python -m`` does: the user's folder comes first
+        sys.path.insert(0, os.getcwd())
     try:
         obj = importlib.import_module(module)
     except Exception as e:  # noqa: BLE001 - any failure of the user's module is reported
