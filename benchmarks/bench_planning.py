@@ -40,7 +40,8 @@ ENDPOINT_EXTRA = 0.1  # automatic start and goal keep this much more from walls
 
 def office_map(resolution: float = 0.05) -> OccupancyMap:
     """The ground-truth office floor: free inside the building, occupied walls, unknown outside."""
-    from fleetslam.sim.floorplans import floorplan_walls, free_space_mask, rasterize
+    from fleetslam.sim.floorplans import floorplan_walls
+    from fleetslam.sim.occupancy import free_space_mask, rasterize
 
     occupied, origin = rasterize(floorplan_walls("office"), resolution)
     inside = free_space_mask(occupied, resolution, origin, OFFICE_START)

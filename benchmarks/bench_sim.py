@@ -18,13 +18,7 @@ import numpy as np
 
 from fleetslam.scenarios.recording import Recording
 from fleetslam.sim.drivers import PurePursuit
-from fleetslam.sim.floorplans import (
-    ROUTES,
-    START_POSES,
-    floorplan_walls,
-    rotate_route,
-    walls_from_occupancy,
-)
+from fleetslam.sim.floorplans import ROUTES, START_POSES, floorplan_walls, rotate_route
 from fleetslam.sim.lidar import (
     LidarParams,
     Rplidar,
@@ -32,6 +26,7 @@ from fleetslam.sim.lidar import (
     cast_rays,
     cast_rays_numpy,
 )
+from fleetslam.sim.occupancy import walls_from_occupancy
 from fleetslam.sim.world import Simulation
 from fleetslam.slam import se2
 

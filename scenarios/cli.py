@@ -24,13 +24,14 @@ from fleetslam.scenarios.cli_options import (
     MAX_DURATION,
     MAX_R,
     MAX_SEED,
-    MAX_WORKERS,
     SEED_HELP,
     Duration,
     Seed,
     integer,
     number,
     numbers,
+    scheduler_option,
+    workers_option,
 )
 from fleetslam.scenarios.signals import exit_code_of, sigterm_as_interrupt
 from fleetslam.slam.errors import FleetslamError
@@ -260,12 +261,7 @@ def dataset_heterogeneous(
     ),
     seed: int = typer.Option(None, "--seed", parser=Seed, help=SEED_HELP),
     robot: list[str] = typer.Option(None, "--robot", help="Only this car (repeatable)."),
-    workers: int = typer.Option(
-        1,
-        "--workers",
-        parser=integer("--workers", 1, MAX_WORKERS),
-        help="Processes for the SLAM runs.",
-    ),
+    workers: int = workers_option(1, "Processes for the SLAM runs."),
 ) -> None:
     """Drive a scenario once at 10 Hz and build the maps M{r,T} with a table of Ns, m x n, Ct,
     ATE (the cooperative SLAM paper's Table I)."""
@@ -412,15 +408,8 @@ def sweep(
         parser=integer("--runs", 1, 100_000),
         help="Monte Carlo runs (default: the experiment's).",
     ),
-    workers: int = typer.Option(
-        2,
-        "--workers",
-        parser=integer("--workers", 1, MAX_WORKERS),
-        help="Local worker processes (1: in-process).",
-    ),
-    scheduler: str = typer.Option(
-        None, "--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: local)."
-    ),
+    workers: int = workers_option(),
+    scheduler: str = scheduler_option(),
     quick: bool = typer.Option(False, "--quick", help="The reduced form (few cases)."),
 ) -> None:
     """Run an experiment's cases (resuming from stored results) and write its report:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import typer
 
-from fleetslam.scenarios.cli_options import MAX_WORKERS, integer
+from fleetslam.scenarios.cli_options import scheduler_option, workers_option
 from fleetslam.scenarios.signals import exit_code_of
 from fleetslam.slam.output import new_out_dir
 
@@ -31,15 +31,8 @@ def _bench_command(which: str, doc: str) -> None:
         ),
         out: Path = typer.Option(..., "--out", help="Folder for results.csv and table.md."),
         quick: bool = typer.Option(False, "--quick", help="A few cases (CI-sized)."),
-        workers: int = typer.Option(
-            2,
-            "--workers",
-            parser=integer("--workers", 1, MAX_WORKERS),
-            help="Local worker processes (1: in-process).",
-        ),
-        scheduler: str = typer.Option(
-            None, "--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: local)."
-        ),
+        workers: int = workers_option(),
+        scheduler: str = scheduler_option(),
     ) -> None:
         # imported here: scenarios.cli imports this module, and the benchmarks bring the
         # whole testbed, which `fleetslam --help` need not load

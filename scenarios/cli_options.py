@@ -66,3 +66,17 @@ def numbers(text: str | None, option: str, lo: float, hi: float) -> list[float] 
 SEED_HELP = f"Override the scenario's seed (0..{MAX_SEED})."
 Seed = integer("--seed", 0, MAX_SEED)
 Duration = number("--duration", 0, MAX_DURATION, lo_open=True, unit=" s")
+
+
+def workers_option(default: int = 2, help: str = "Local worker processes (1: in-process)."):
+    """The ``--workers`` option of the commands that run cases in parallel."""
+    return typer.Option(
+        default, "--workers", parser=integer("--workers", 1, MAX_WORKERS), help=help
+    )
+
+
+def scheduler_option():
+    """The ``--scheduler`` option: a Dask scheduler instead of local processes."""
+    return typer.Option(
+        None, "--scheduler", help="Dask scheduler address tcp://HOST:PORT (default: local)."
+    )

@@ -29,7 +29,7 @@ import numpy as np
 
 from fleetslam.scenarios.schema import Scenario, load_scenario
 from fleetslam.scenarios.world import build_world
-from fleetslam.sim.floorplans import rasterize
+from fleetslam.sim.occupancy import rasterize
 from fleetslam.slam import se2
 from fleetslam.slam.backend import make_backend
 from fleetslam.slam.errors import FleetslamError

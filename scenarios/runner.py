@@ -31,7 +31,7 @@ from fleetslam.scenarios.schema import Scenario
 from fleetslam.scenarios.signals import StopRequest
 from fleetslam.scenarios.world import build_world
 from fleetslam.sim.drivers import PurePursuit
-from fleetslam.sim.floorplans import rasterize
+from fleetslam.sim.occupancy import rasterize
 from fleetslam.sim.world import SensorFrame
 from fleetslam.slam import se2
 from fleetslam.slam.errors import PluginError

@@ -13,8 +13,9 @@ import numpy as np
 
 from fleetslam.scenarios.schema import RobotSpec, Scenario, check_against_world
 from fleetslam.sim.drivers import PurePursuit, Teleop
-from fleetslam.sim.floorplans import floorplan_walls, walls_bounds, walls_from_occupancy
+from fleetslam.sim.floorplans import floorplan_walls
 from fleetslam.sim.lidar import LidarParams
+from fleetslam.sim.occupancy import walls_bounds, walls_from_occupancy
 from fleetslam.sim.qcar import QCarParams
 from fleetslam.sim.world import Simulation
 from fleetslam.slam.errors import FleetslamError

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pymunk
 
-from fleetslam.sim.floorplans import rasterize, walls_bounds
 from fleetslam.sim.lidar import LaserScan, LidarParams, Rplidar, mount_poses
+from fleetslam.sim.occupancy import rasterize, walls_bounds
 from fleetslam.sim.odometry import Odometry
 from fleetslam.sim.qcar import CAR_TYPE, WALL_TYPE, QCar, QCarParams
 

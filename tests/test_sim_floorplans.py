@@ -8,11 +8,9 @@ from fleetslam.sim.floorplans import (
     ROUTES,
     START_POSES,
     floorplan_walls,
-    free_space_mask,
-    rasterize,
     route_clearance,
-    walls_from_occupancy,
 )
+from fleetslam.sim.occupancy import free_space_mask, rasterize, walls_from_occupancy
 from tests.conftest import data_file
 
 

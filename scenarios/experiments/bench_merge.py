@@ -41,7 +41,8 @@ from fleetslam.scenarios.experiments.map_pairs import (
     window_maps,
 )
 from fleetslam.scenarios.experiments.report import md_table, median, write_csv
-from fleetslam.sim.floorplans import floorplan_walls, walls_bounds
+from fleetslam.sim.floorplans import floorplan_walls
+from fleetslam.sim.occupancy import walls_bounds
 from fleetslam.slam.errors import PluginError
 from fleetslam.slam.map_server import read_map
 from fleetslam.slam.output import OutputFolder

@@ -31,7 +31,7 @@ from fleetslam.scenarios.experiments.report import (
     pyplot,
     save_figure,
 )
-from fleetslam.sim.floorplans import free_space_mask, rasterize
+from fleetslam.sim.occupancy import free_space_mask, rasterize
 
 PAPER_COVERAGE = {
     "exp1": {

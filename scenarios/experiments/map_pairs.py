@@ -4,7 +4,7 @@ Two sources:
 
 * ``window_maps``: windows cut out of a sim floor plan's ground truth. Each window has its own
   pose in the world and its own resolution; its walls are rasterised exactly in its own frame
-  (``sim.floorplans.rasterize``, so thin walls never break at any angle or resolution) and its
+  (``sim.occupancy.rasterize``, so thin walls never break at any angle or resolution) and its
   free space is the flood fill from the floor plan's route points inside it.
 * ``turned_copy``: a map (e.g. a SLAM map M{r,T}) turned and shifted by a known transform, cell
   by cell (nearest neighbour on the occupancy matrix), for Monte Carlo runs over rotations.
@@ -18,13 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 from fleetslam.merge.result import Similarity2D
-from fleetslam.sim.floorplans import (
-    ROUTES,
-    floorplan_walls,
-    free_space_mask,
-    rasterize,
-    walls_bounds,
-)
+from fleetslam.sim.floorplans import ROUTES, floorplan_walls
+from fleetslam.sim.occupancy import free_space_mask, rasterize, walls_bounds
 from fleetslam.slam import se2
 from fleetslam.slam.occupancy_map import OccupancyMap
 
