@@ -211,3 +211,21 @@ def test_fleetslam_run_fixture_and_assertion_helpers(fleetslam_run):
         assert_plan_reached(result)
     shorter = fleetslam_run("loop_qcar", duration=3, slam={"T": 1})
     assert shorter.metrics["robots"]["qcar1"]["T"] == 1
+
+
+@pytest.mark.slow
+def test_the_wheel_holds_one_package_fleetslam(tmp_path):
+    """A non-editable install puts only ``fleetslam`` into site-packages: no top-level sim,
+    slam, merge, planning or scenarios to collide with other distributions."""
+    import zipfile
+
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(tmp_path),
+                    str(REPO)], check=True, capture_output=True)  # fmt: skip
+    (wheel,) = tmp_path.glob("fleetslam-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    assert {n.split("/")[0] for n in names} == {
+        "fleetslam",
+        wheel.name.split("-py")[0] + ".dist-info",
+    }
+    assert "fleetslam/scenarios/builtin/office_3qcars.yaml" in names
+    assert "fleetslam/testing.py" in names and "fleetslam/slam/methods.py" in names
