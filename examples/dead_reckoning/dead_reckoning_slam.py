@@ -29,6 +29,7 @@ class DeadReckoning:
         self.poses: list[np.ndarray] = []
         self.hits: list[np.ndarray] = []  # scan end points, map frame (M, 2)
         self.free: list[np.ndarray] = []  # points sampled along the beams before their ends
+        self._map: tuple[int, OccupancyMap] | None = None  # (scans in it, the map)
 
     def add_scan(self, stamp: float, scan: LaserScan, odometry) -> None:
         """Use the scan if 1/T s have passed since the last one used (1 % slack)."""
@@ -41,8 +42,8 @@ class DeadReckoning:
         c, s = np.cos(sensor[2] + angles[ok]), np.sin(sensor[2] + angles[ok])
         r = ranges[ok]
         self.hits.append(np.stack([sensor[0] + r * c, sensor[1] + r * s], -1))
-        # free space: points every half cell along each beam, short of its end by one cell
-        steps = np.arange(0.0, self.max_range, self.resolution / 2)
+        # free space: a point per cell along each beam, short of its end by one cell
+        steps = np.arange(0.0, r.max(initial=0.0), self.resolution)
         along = steps[None, :] < (r[:, None] - self.resolution)
         fx = sensor[0] + steps[None, :] * c[:, None]
         fy = sensor[1] + steps[None, :] * s[:, None]
@@ -51,9 +52,15 @@ class DeadReckoning:
         self.poses.append(pose)
 
     def map(self) -> OccupancyMap | None:
-        """Cells with more hits than free passes are occupied, the other seen cells free."""
+        """Cells with more hits than free passes are occupied, the other seen cells free
+        (rebuilt only when scans were added since the last call)."""
         if not self.hits:
             return None
+        if self._map is None or self._map[0] != len(self.hits):
+            self._map = (len(self.hits), self._build_map())
+        return self._map[1]
+
+    def _build_map(self) -> OccupancyMap:
         hits, free = np.vstack(self.hits), np.vstack(self.free)
         everything = np.vstack([hits, free, np.array(self.poses)[:, :2]])
         low = np.floor(everything.min(0) / self.resolution) * self.resolution - self.resolution
