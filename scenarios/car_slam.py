@@ -38,14 +38,16 @@ class CarSlam:
         self.method, self.impl, self.r, self.T = method, impl, float(r), float(T)
         self.seconds = 0.0  # wall time inside the method
         self.failure: str | None = None  # why it failed, once it has: it is not asked again
-        self._used = 0
+        self.scans_used = 0  # counted here: asking the trajectory every scan would be O(N^2)
 
     def _call(self, what: str, *args):
+        """``impl.what(*args)`` (or the attribute ``impl.what`` when it is no method)."""
         if self.failure is not None:
             raise PluginError(self.failure)
         t0 = time.perf_counter()
         try:
-            return getattr(self.impl, what)(*args)
+            value = getattr(self.impl, what)
+            return value(*args) if callable(value) else value
         except Exception as e:  # noqa: BLE001 - the user's code: named, not a traceback
             self.failure = f"SLAM method {self.method!r}: {what} raised {type(e).__name__}: {e}"
             raise PluginError(self.failure) from e
@@ -61,8 +63,8 @@ class CarSlam:
         returns None is asked its trajectory's length)."""
         used = self._call("add_scan", stamp, scan, np.asarray(odometry, float))
         if used is None:
-            used = self.scans_used > self._used
-        self._used += bool(used)
+            used = len(self.trajectory()[0]) > self.scans_used
+        self.scans_used += bool(used)
         return bool(used)
 
     def map(self) -> OccupancyMap | None:
@@ -82,12 +84,12 @@ class CarSlam:
         return stamps, poses
 
     @property
-    def scans_used(self) -> int:
-        return len(self.trajectory()[0])
-
-    @property
     def pose(self) -> np.ndarray:
-        """The latest estimated pose (x, y, theta), map frame (the origin before any)."""
+        """The latest estimated pose (x, y, theta), map frame (the origin before any): the
+        method's own ``pose`` where it has one (the grid SLAM's costs nothing), else the last
+        pose of its trajectory."""
+        if hasattr(type(self.impl), "pose"):
+            return np.asarray(self._call("pose"), float)
         poses = self.trajectory()[1]
         return poses[-1] if len(poses) else np.zeros(3)
 

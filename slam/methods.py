@@ -23,7 +23,6 @@ from fleetslam.slam.occupancy_map import OccupancyMap
 from fleetslam.slam.registry import Registry, options_of, plugin_options
 
 PROTOCOL = ("add_scan", "map", "trajectory")
-TESTBED_OPTIONS = ("sensor_offset", "max_range")  # given by the testbed when taken
 
 
 class GridSlamMethod:
@@ -49,6 +48,11 @@ class GridSlamMethod:
 
     def trajectory(self):
         return self.slam.trajectory()
+
+    @property
+    def pose(self):
+        """The latest estimated pose (x, y, theta), map frame."""
+        return self.slam.pose
 
     def pose_graph(self):
         """Nodes (N, 3) and edges (i, j, kind) of its pose graph, map frame."""
