@@ -8,8 +8,6 @@ happens midway (Ctrl-C, an exception), the folder is written with ``"interrupted
 
 from __future__ import annotations
 
-import signal
-import threading
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
@@ -28,7 +26,7 @@ from fleetslam.scenarios.plan_stage import PlanStage
 from fleetslam.scenarios.recording import NullRecording, Recording
 from fleetslam.scenarios.robot import RobotRun
 from fleetslam.scenarios.schema import Scenario
-from fleetslam.scenarios.signals import StopRequest
+from fleetslam.scenarios.signals import StopRequest, signals_held
 from fleetslam.scenarios.world import build_world
 from fleetslam.sim.drivers import PurePursuit
 from fleetslam.sim.occupancy import rasterize
@@ -130,7 +128,7 @@ class Runner:
             self.error = str(e)
             raise
         finally:
-            with _signals_held():  # a second Ctrl-C must not cut the run folder short
+            with signals_held():  # a second Ctrl-C must not cut the run folder short
                 if self.merger is not None:
                     self.merger.close()
                 self.wall_seconds = time.perf_counter() - start
@@ -368,25 +366,6 @@ class Runner:
         metrics = self.metrics(interrupted)
         self.write_metrics(metrics)
         return metrics
-
-
-def _main_thread() -> bool:
-    return threading.current_thread() is threading.main_thread()
-
-
-@contextmanager
-def _signals_held():
-    """Ignore SIGINT and SIGTERM within the block (main thread only: elsewhere the handlers
-    cannot be changed, and signals are delivered to the main thread anyway)."""
-    if not _main_thread():
-        yield
-        return
-    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def run_scenario(

@@ -37,6 +37,26 @@ def sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+STOPS = (signal.SIGINT, signal.SIGTERM)  # the signals that stop a run
+
+
+def _main_thread() -> bool:
+    # handlers can be set only there (and Python delivers signals only there)
+    return threading.current_thread() is threading.main_thread()
+
+
+@contextmanager
+def signals_held():
+    """Ignore SIGINT and SIGTERM within the block (a run folder being written must not be cut
+    short); nothing outside the main thread."""
+    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in STOPS} if _main_thread() else {}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 class StopRequest:
     """SIGINT and SIGTERM ask for a stop at a safe point: the handler only notes the signal,
     and the loop calls ``check()`` between steps, so no signal lands in the middle of a SLAM
@@ -50,8 +70,8 @@ class StopRequest:
         self._previous: dict = {}
 
     def __enter__(self) -> StopRequest:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
+        if _main_thread():
+            for sig in STOPS:
                 # a background job started by a script ignores SIGINT: leave it so (POSIX)
                 if signal.getsignal(sig) is not signal.SIG_IGN:
                     self._previous[sig] = signal.signal(sig, self._note)
