@@ -19,6 +19,7 @@ import dataclasses
 import difflib
 import importlib
 import inspect
+import itertools
 import os
 import sys
 from collections.abc import Callable, Iterable, Mapping
@@ -144,28 +145,24 @@ def plugin_options(fn: Callable, skip: Iterable[str], kind: str) -> type:
     if not callable(fn):
         raise FleetslamError(f"{kind}: {fn!r} is not callable")
     skip = set(skip) | {"self"}
-    fields = []
+    required, optional = [], []
     for p in inspect.signature(fn).parameters.values():
         if p.name in skip or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
             continue
-        # a factory: a plug-in's default may be a list or dict, which a dataclass refuses
-        default = (
-            None
-            if p.default is p.empty
-            else dataclasses.field(default_factory=lambda d=p.default: d)
-        )
-        fields.append((p.name, object, default) if default is not None else (p.name, object))
-    required = [f for f in fields if len(f) == 2]
+        if p.default is p.empty:
+            required.append((p.name, object))
+        else:  # a factory: a plug-in's default may be a list or dict, which a dataclass refuses
+            default = dataclasses.field(default_factory=lambda d=p.default: d)
+            optional.append((p.name, object, default))
     # a module-level name, so that options reach the merger's (forked) process by pickle
-    name = f"_PluginOptions{len(_MADE)}"
-    cls = dataclasses.make_dataclass(name, required + [f for f in fields if len(f) == 3])
+    name = f"_PluginOptions{next(_MADE)}"
+    cls = dataclasses.make_dataclass(name, required + optional)
     cls.__module__ = __name__
-    _MADE.append(cls)
     globals()[name] = cls
     return cls
 
 
-_MADE: list[type] = []  # options classes made from plug-in signatures, by creation order
+_MADE = itertools.count()  # numbers the options classes made from plug-in signatures
 
 
 def options_of(cls: type | None, options=None, given: Mapping | None = None, method: str = ""):
