@@ -349,12 +349,11 @@ def _solve(grid, valid, kind: SpaceKind, planner, start, goal, time_limit, seed,
 def parse_pose(text: str, name: str) -> tuple[float, ...]:
     """Parse "X,Y" or "X,Y,YAW" (metres, radians) as typed on the command line."""
     try:
-        pose = tuple(float(v) for v in str(text).split(","))
-    except ValueError:
-        pose = ()
-    if len(pose) not in (2, 3) or not all(math.isfinite(v) for v in pose):
-        raise FleetslamError(f"--{name} must be X,Y or X,Y,YAW in metres and radians, got {text!r}")
-    return pose
+        return _pose(str(text).split(","), f"--{name}")
+    except FleetslamError:  # the option's own message: how to type it
+        raise FleetslamError(
+            f"--{name} must be X,Y or X,Y,YAW in metres and radians, got {text!r}"
+        ) from None
 
 
 def plan_file(map_yaml, out_json, start, goal, **options) -> PlanResult:
