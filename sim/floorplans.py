@@ -27,26 +27,31 @@ DOOR_WIDTH = 1.2  # metres; a QCar is 0.19 m wide, its turning radius about 0.37
 # --- building blocks ------------------------------------------------------------------------
 
 
-def _wall(
-    x1: float, y1: float, x2: float, y2: float, doors: Sequence[float] = (), width=DOOR_WIDTH
-):
+def _wall(x1: float, y1: float, x2: float, y2: float, doors: Sequence = (), width=DOOR_WIDTH):
     """An axis-aligned wall from (x1, y1) to (x2, y2) with doors centred at the given positions.
 
-    Door positions are the x (horizontal wall) or y (vertical wall) of the door centre.
+    Door positions are the x (horizontal wall) or y (vertical wall) of the door centre; a door
+    given as (centre, door width) has its own width, the others are ``width`` wide (metres).
     """
     horizontal = y1 == y2
     if not horizontal and x1 != x2:
         raise ValueError("_wall draws axis-aligned walls only")
     lo, hi = sorted((x1, x2) if horizontal else (y1, y2))
     cuts = [lo]
-    for c in sorted(doors):
-        cuts += [c - width / 2, c + width / 2]
+    for c, w in sorted((d, width) if np.isscalar(d) else tuple(d) for d in doors):
+        cuts += [c - w / 2, c + w / 2]
     cuts.append(hi)
     out = []
     for a, b in zip(cuts[::2], cuts[1::2], strict=True):
         if b - a > 1e-9:
             out.append((a, y1, b, y1) if horizontal else (x1, a, x1, b))
     return out
+
+
+def _recess(x1: float, x2: float, y: float, depth: float):
+    """The three sides of a niche x1..x2 in a horizontal wall at ``y`` (leave the gap in the
+    wall with ``_wall``), reaching to ``y - depth`` (metres; a negative depth goes up)."""
+    return [(x1, y, x1, y - depth), (x1, y - depth, x2, y - depth), (x2, y - depth, x2, y)]
 
 
 def _polygon(points: Sequence[tuple[float, float]]):
@@ -247,6 +252,90 @@ def maze_route(
     return [(MAZE_CELL * c + MAZE_CELL / 2, MAZE_CELL * r + MAZE_CELL / 2) for r, c in corners]
 
 
+CORRIDOR_WIDTH = 2.5  # metres: the campus corridors and the openings between buildings
+
+
+def campus() -> np.ndarray:
+    """A campus site, 60 m x 40 m (x 0..60, y 0..40): three buildings joined by corridors,
+    with closed courtyards (no way in) between them. Corridors are 2.5 m wide, doors 1.2 m.
+
+    - Building A (labs), x 0..22, y 0..24: corridor y 10..12.5 from the west wall to the link
+      east. South rooms (y 0..10): AS1 x 0..6 (door x=3, a table, a cabinet), AS2 x 6..14
+      (door x=10, two desks, a pillar; a door in the wall x=14 at y=4 into AS3), AS3 x 14..22
+      (door x=19, a partition x=18 from y 0 to 5.5, a table). North rooms (y 12.5..24): AN1
+      x 0..8 (door x=5, a partial wall y=18 from x 0 to 4.5, a door into AN2 at y=20), AN2
+      x 8..22 (doors x=12 and x=19.5, an island bench 12..18 x 17..18.5, a pillar, a cabinet),
+      which opens north (x 9.5..12) into link AC.
+    - Link AB: the corridor y 10..12.5 from x 22 to 38, with a niche in each wall (x 28..29.5
+      on the south side, x 33..34 on the north side).
+    - Building B (library), x 38..60, y 0..28: corridor y 10..12.5 from the link to the east
+      wall. South: BS1 x 38..47 (door x=43, reading tables), BS2 x 47..60 (doors x=50.5 and
+      x=57, three stacks of different lengths, a door into BS1 at y=5). North of the corridor a
+      cross corridor x 49..51.5 runs north to link BC; west of it BN1 y 12.5..20 (door x=42 on
+      the corridor, y=17 on the cross corridor, a table, a pillar) and BN2 y 20..28 (door y=24
+      on the cross corridor, a door x=41 into BN1, an L-shaped counter); east of it BN3
+      x 51.5..60 (door x=56 on the corridor, doors y=15.5 and y=25 on the cross corridor, two
+      stacks and a box).
+    - Links AC x 9.5..12, y 24..30 and BC x 49..51.5, y 28..30 into building C.
+    - Building C (hall), x 0..60, y 30..40: corridor y 30..32.5 along the whole width, with
+      pilasters on its south wall at x 24 and x 37 and niches in it at x 16..17 and 44..45.5;
+      rooms north of it: C1 x 0..15 (doors x=4 and x=12.5, a partial wall x=8 from y 35 to 40,
+      two boxes), C2 x 15..28 (door x=21, an octagonal table), C3 x 28..39 (door x=33.5, two
+      pillars, a door into C4 at y=36), C4 x 39..60 (doors x=43 and x=55, an island 45..53 x
+      35..36.5, a box).
+    """
+    cw = CORRIDOR_WIDTH
+    w = _box(0, 0, 60, 40)
+    # building A: walls
+    w += _wall(0, 10, 22, 10, doors=[3.0, 10.0, 19.0])
+    w += _wall(0, 12.5, 22, 12.5, doors=[5.0, 12.0, 19.5])
+    w += _wall(6, 0, 6, 10)
+    w += _wall(14, 0, 14, 10, doors=[4.0])
+    w += _wall(8, 12.5, 8, 24, doors=[20.0])
+    w += _wall(22, 0, 22, 24, doors=[11.25], width=cw)
+    w += _wall(0, 24, 22, 24, doors=[10.75], width=cw)
+    # building A: furniture
+    w += _box(1.5, 3, 3.5, 5) + _box(4.8, 0, 6, 1.5)  # AS1
+    w += _box(7.5, 2, 9.5, 3) + _box(10.5, 5.5, 12.5, 6.5) + _box(12.3, 8.3, 12.7, 8.7)  # AS2
+    w += _wall(18, 0, 18, 5.5) + _box(15.5, 6.5, 16.5, 8)  # AS3
+    w += _wall(0, 18, 4.5, 18) + _box(5.5, 21, 7, 23)  # AN1
+    w += _box(12, 17, 18, 18.5) + _box(19.5, 21, 20, 21.5) + _box(8, 22.5, 9, 24)  # AN2
+    # link AB, a niche in each wall
+    w += _wall(22, 10, 38, 10, doors=[(28.75, 1.5)]) + _recess(28, 29.5, 10, 0.7)
+    w += _wall(22, 12.5, 38, 12.5, doors=[(33.5, 1.0)]) + _recess(33, 34, 12.5, -0.7)
+    # building B: walls
+    w += _wall(38, 0, 38, 28, doors=[11.25], width=cw)
+    w += _wall(38, 10, 60, 10, doors=[43.0, 50.5, 57.0])
+    w += _wall(38, 12.5, 49, 12.5, doors=[42.0]) + _wall(51.5, 12.5, 60, 12.5, doors=[56.0])
+    w += _wall(47, 0, 47, 10, doors=[5.0])
+    w += _wall(49, 12.5, 49, 28, doors=[17.0, 24.0])
+    w += _wall(51.5, 12.5, 51.5, 28, doors=[15.5, 25.0])
+    w += _wall(38, 20, 49, 20, doors=[41.0])
+    w += _wall(38, 28, 60, 28, doors=[50.25], width=cw)
+    # building B: furniture
+    w += _box(40, 3, 42, 4.5) + _box(43.5, 6, 45.5, 7)  # BS1
+    w += _box(49.5, 2, 55, 2.6) + _box(50.5, 4.5, 57, 5.1) + _box(52, 7, 58.5, 7.6)  # BS2
+    w += _box(44, 15, 46, 17) + _box(39.5, 18, 40, 18.5)  # BN1
+    w += _polygon([(41, 23), (46, 23), (46, 24), (42, 24), (42, 26), (41, 26)])  # BN2
+    w += _box(54, 14.5, 54.6, 21) + _box(57, 17, 57.6, 26) + _box(52.5, 21.5, 53.5, 22.5)  # BN3
+    # links AC and BC
+    w += _wall(9.5, 24, 9.5, 30) + _wall(12, 24, 12, 30)
+    w += _wall(49, 28, 49, 30) + _wall(51.5, 28, 51.5, 30)
+    # building C: walls
+    w += _wall(0, 30, 60, 30, doors=[(10.75, cw), (16.5, 1.0), (44.75, 1.5), (50.25, cw)])
+    w += _recess(16, 17, 30, 0.6) + _recess(44, 45.5, 30, 0.7)  # niches in the corridor
+    w += _wall(0, 32.5, 60, 32.5, doors=[4.0, 12.5, 21.0, 33.5, 43.0, 55.0])
+    w += _wall(15, 32.5, 15, 40) + _wall(28, 32.5, 28, 40) + _wall(39, 32.5, 39, 40, doors=[36.0])
+    # building C: furniture
+    w += _box(24, 30, 24.5, 30.3) + _box(37, 30, 37.5, 30.3)  # pilasters in the corridor
+    w += _wall(8, 35, 8, 40) + _box(2, 36, 4, 37.5) + _box(11, 37, 13.5, 38)  # C1
+    octagon = [(21.5 + 1.6 * np.cos(a), 36.4 + 1.6 * np.sin(a)) for a in np.arange(8) * np.pi / 4]
+    w += _polygon(octagon)  # C2
+    w += _box(31, 35, 31.5, 35.5) + _box(35, 37.5, 35.5, 38)  # C3
+    w += _box(45, 35, 53, 36.5) + _box(57.5, 37.5, 59.2, 39.2)  # C4
+    return _array(w)
+
+
 def _register(*plans: Callable[[], np.ndarray]) -> dict[str, Callable[[], np.ndarray]]:
     registry: dict[str, Callable[[], np.ndarray]] = {}
     for plan in plans:
@@ -256,7 +345,7 @@ def _register(*plans: Callable[[], np.ndarray]) -> dict[str, Callable[[], np.nda
     return registry
 
 
-FLOORPLANS: dict[str, Callable[[], np.ndarray]] = _register(office, warehouse, loop, maze)
+FLOORPLANS: dict[str, Callable[[], np.ndarray]] = _register(office, warehouse, loop, maze, campus)
 
 # Suggested closed routes (world metres) through free space; drive them with loop=True.
 ROUTES: dict[str, list[tuple[float, float]]] = {
@@ -281,6 +370,13 @@ ROUTES: dict[str, list[tuple[float, float]]] = {
     ],
     # the ring corridor, counter-clockwise along its centre line
     "loop": [(10.0, 1.0), (19.0, 1.0), (19.0, 14.0), (1.0, 14.0), (1.0, 1.0)],
+    # the ring through all three buildings in the right-hand lanes: out of AN2 by the door x=12,
+    # east along the corridors of A, AB and B (y=10.7), north up the cross corridor and link BC
+    # (x=50.9), west along C's corridor (y=31.8), south down link AC (x=10.2) and through AN2
+    "campus": [
+        (12.0, 11.4), (13.0, 10.7), (50.2, 10.7), (50.9, 12.0), (50.9, 29.5), (50.4, 31.8),
+        (10.8, 31.8), (10.2, 29.0), (10.2, 24.5), (10.4, 15.0), (12.0, 13.3),
+    ],
 }  # fmt: skip
 # out to the far corner and back along other passages (the braids make the loop possible)
 ROUTES["maze"] = (
@@ -298,6 +394,8 @@ START_POSES: dict[str, list[tuple[float, float, float]]] = {
                   (2.5, 6.0, -np.pi / 2)],
     "loop": [(10.0, 1.0, 0.0), (19.0, 8.0, np.pi / 2), (10.0, 14.0, np.pi), (1.0, 8.0, -np.pi / 2)],
     "maze": [(1.0, 1.0, 0.0), (19.0, 7.0, np.pi / 2), (9.0, 7.0, np.pi), (1.0, 3.0, -np.pi / 2)],
+    "campus": [(20.0, 10.7, 0.0), (50.9, 20.0, np.pi / 2), (30.0, 31.8, np.pi),
+               (10.2, 27.0, -np.pi / 2)],
 }  # fmt: skip
 
 

@@ -34,7 +34,7 @@ def _crossings(p, q, walls):
 
 
 def test_registry_and_did_you_mean():
-    assert set(FLOORPLANS) == {"office", "warehouse", "loop", "maze"}
+    assert set(FLOORPLANS) == {"office", "warehouse", "loop", "maze", "campus"}
     with pytest.raises(ValueError, match="did you mean 'office'"):
         floorplan_walls("ofice")
 
@@ -44,7 +44,10 @@ def test_plan_size_and_routes_clear_of_walls(name):
     walls = floorplan_walls(name)
     assert walls.shape[1] == 4 and len(walls) >= 4
     xs, ys = walls[:, [0, 2]], walls[:, [1, 3]]
-    assert 15 <= xs.max() - xs.min() <= 31 and 13 <= ys.max() - ys.min() <= 21
+    if name == "campus":
+        assert xs.max() - xs.min() == 60 and ys.max() - ys.min() == 40
+    else:
+        assert 15 <= xs.max() - xs.min() <= 31 and 13 <= ys.max() - ys.min() <= 21
     route = np.asarray(ROUTES[name])
     closed = np.vstack([route, route[:1]])
     for p, q in zip(closed[:-1], closed[1:], strict=True):
@@ -66,10 +69,51 @@ def test_route_clearance():
     assert route_clearance(walls, [(2.0, 9.0)]) == pytest.approx(1.0)
 
 
-def test_office_is_not_symmetric():
-    occ, _ = rasterize(floorplan_walls("office"), 0.1)
+@pytest.mark.parametrize("name", ["office", "campus"])
+def test_plan_is_not_symmetric(name):
+    occ, _ = rasterize(floorplan_walls(name), 0.1)
     for flipped in (occ[::-1], occ[:, ::-1], occ[::-1, ::-1]):
         assert (flipped != occ).mean() > 0.01
+
+
+# a point in every room and corridor of the campus, and in every courtyard (no way in), metres
+CAMPUS_ROOMS = {
+    "AS1": (1.0, 8.0), "AS2": (7.0, 8.0), "AS3": (20.5, 2.0), "AN1": (2.0, 23.0),
+    "AN2": (15.0, 22.0), "corridor A-AB-B": (30.0, 11.25), "BS1": (39.0, 1.0), "BS2": (59.0, 1.0),
+    "BN1": (39.0, 14.0), "BN2": (39.0, 27.0), "BN3": (59.0, 27.0), "cross corridor": (50.25, 20.0),
+    "link AC": (10.75, 27.0), "corridor C": (30.0, 31.25), "C1": (1.0, 39.0), "C2": (27.0, 39.0),
+    "C3": (29.0, 39.0), "C4": (58.5, 34.0),
+}  # fmt: skip
+CAMPUS_COURTYARDS = [(30.0, 5.0), (30.0, 20.0), (5.0, 27.0), (55.0, 29.0)]
+
+
+def test_campus_is_closed_and_every_room_is_reachable_by_a_qcar():
+    """Grown by 0.3 m (a QCar's half width, 0.095 m, and a margin), the walls leave one free
+    region: every room and corridor is in it, so every door and opening lets a car through,
+    and it stays inside the outer boundary and out of the courtyards."""
+    from scipy import ndimage
+
+    res = 0.05
+    walls = floorplan_walls("campus")
+    occ, origin = rasterize(walls, res)
+    radius = round(0.3 / res)
+    disk = np.hypot(*np.mgrid[-radius : radius + 1, -radius : radius + 1]) <= radius
+    grown = ndimage.binary_dilation(occ, disk)
+    start = START_POSES["campus"][0]
+    free = free_space_mask(grown, res, origin, start[:2])
+    h = occ.shape[0]
+
+    def cell(x, y):
+        return h - 1 - int((y - origin[1]) / res), int((x - origin[0]) / res)
+
+    for room, (x, y) in CAMPUS_ROOMS.items():
+        assert free[cell(x, y)], f"{room} cannot be reached from {start}"
+    for x, y in CAMPUS_COURTYARDS:
+        assert not free[cell(x, y)], f"the courtyard at ({x}, {y}) is open"
+    assert not free[0].any() and not free[-1].any() and not free[:, 0].any()
+    assert not free[:, -1].any()
+    # the floor of the buildings: most of the 60 m x 40 m site, but not the courtyards
+    assert 1000 < free.sum() * res**2 < 1800
 
 
 def test_walls_from_occupancy_single_cell_and_merging():

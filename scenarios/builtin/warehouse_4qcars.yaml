@@ -1,4 +1,5 @@
-# Four QCars in the warehouse's aisles (shelf rows repeat: a hard case for merging).
+# Four QCars in the warehouse's aisles (shelf rows repeat: a hard case for merging). In the
+# south aisle eastbound cars keep to y = 1.5 and westbound ones to y = 2.3.
 name: warehouse_4qcars
 seed: 11
 duration: 90
@@ -10,7 +11,7 @@ robots:
     slam: {r: 20, T: 2.5}
   - name: qcar2
     start: [27.5, 17.8, 3.14159]
-    route: [[15, 17.8], [15, 13.9], [26, 13.9], [27.5, 13], [26, 11.5], [26, 9], [29, 6], [29, 3], [27.5, 1.5], [20, 1.5]]
+    route: [[15, 17.8], [15, 13.9], [26, 13.9], [27.5, 13], [26, 11.5], [26, 9], [29, 6], [29, 3], [28.5, 2.3], [20, 2.3]]
     slam: {r: 16, T: 2.0}
   - name: qcar3
     start: [15.0, 10.4, 1.5708]
