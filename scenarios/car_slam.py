@@ -5,6 +5,7 @@ grid SLAM and a user's plug-in are run and scored the same way."""
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -12,6 +13,17 @@ from fleetslam.scenarios.schema import RobotSpec
 from fleetslam.slam.errors import PluginError
 from fleetslam.slam.methods import SLAM_METHODS
 from fleetslam.slam.occupancy_map import OccupancyMap
+
+
+@dataclass
+class ScanOffer:
+    """A scan for a car's SLAM: ``stamp`` s (the turn's end), the scan (a LaserScan, sensor
+    frame) and the odometry pose (x, y, theta) at ``stamp`` in the car's odometry frame."""
+
+    robot: str
+    stamp: float
+    scan: object
+    odometry: np.ndarray
 
 
 def make_robot_slam(spec: RobotSpec) -> CarSlam | None:

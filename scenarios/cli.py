@@ -24,6 +24,7 @@ from fleetslam.scenarios.cli_options import (
     MAX_DURATION,
     MAX_R,
     MAX_SEED,
+    MAX_WORKERS,
     SEED_HELP,
     Duration,
     Seed,
@@ -99,6 +100,12 @@ def run(
         help=f"Override the simulated seconds (0 < S <= {MAX_DURATION:g}).",
     ),
     no_record: bool = typer.Option(False, "--no-record", help="Do not write recording.rrd."),
+    slam_workers: int = typer.Option(
+        None,
+        "--slam-workers",
+        parser=integer("--slam-workers", 0, MAX_WORKERS),
+        help="Processes for the cars' SLAM (default: one per core with 2+ cars; 0: in-process).",
+    ),
 ) -> None:
     """Run a scenario headless and write its run folder; its path is printed on stdout.
 
@@ -111,7 +118,7 @@ def run(
         spec, path = load_scenario(scenario, seed=seed, duration=duration)
         out = out or Path("runs") / f"{spec.name}-{time.strftime('%Y%m%d-%H%M%S')}"
         with new_out_dir(out):
-            runner = Runner(spec, out, path.parent, record=not no_record)
+            runner = Runner(spec, out, path.parent, not no_record, slam_workers)
     try:
         with progress_bar(spec.name, float(spec.duration)) as update:
             result = runner.run(update)

@@ -5,10 +5,18 @@ odometry,estimate,graph}``; ``maps/<robot>``; ``maps/global``; ``merge/...``; ``
 ``metrics/<quantity>/<robot>`` for time series. Everything spatial is logged in the world frame
 at z = 0 and shown top-down in a 3D view (rerun's 2D views put y down; ours is up).
 Time is the ``sim_time`` timeline, in seconds.
+
+The per-turn series (poses, scans, scalars: most of a recording's rows) are held and sent in
+batches with ``send_columns``, every BATCH_SECONDS simulated seconds or BATCH_ROWS rows and at
+``close``: one ``log`` call costs about 0.15 ms, a row of a batch of 50 about a tenth of it. The
+content is the same (entities, ``sim_time`` stamps, values); batched rows lack only rerun's
+wall-clock ``log_time`` timeline.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +40,8 @@ PALETTE = [
     (127, 127, 127),
 ]
 CAR_HALF_SIZE = (0.21, 0.095, 0.05)
+BATCH_SECONDS = 5.0  # simulated s of per-turn series held at most before they are sent
+BATCH_ROWS = 2000  # rows held at most (a scan's row is about 10 kB)
 SERIES = (  # the time series of every robot, coloured like the robot
     "speed",
     "odom_error_m",
@@ -107,20 +117,93 @@ def blueprint(robots: list[str]) -> rrb.Blueprint:
     )
 
 
-class Recording:
-    """Logs a run to a ``.rrd`` file, no viewer needed."""
+def _nanos(t: float) -> int:
+    """Simulated time (s) in integer nanoseconds, rounded as ``rr.set_time`` rounds it."""
+    return round(1e9 * float(t))
 
-    def __init__(self, path: str | Path, robots: list[str], application_id: str = "fleetslam"):
+
+@dataclass
+class HeldRows:
+    """Rows of one entity not sent yet: their times (ns) and values, and ``columns(values)``,
+    which makes the archetype's columns of them for ``send_columns``."""
+
+    columns: object
+    times: list = field(default_factory=list)
+    values: list = field(default_factory=list)
+
+
+class Recording:
+    """Logs a run to a ``.rrd`` file, no viewer needed. ``batch``: hold the per-turn series and
+    send them in batches (False: one ``log`` call a row, the same content)."""
+
+    def __init__(self, path: str | Path, robots: list[str], application_id: str = "fleetslam",
+                 batch: bool = True):  # fmt: skip
         self.colours = {name: robot_colour(i) for i, name in enumerate(robots)}
         self.rec = rr.RecordingStream(application_id)
         self.rec.save(str(path), default_blueprint=blueprint(robots))
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self.rec.log("maps", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self.batch = batch
+        self.held: dict[str, HeldRows] = {}  # by entity
+        self.held_rows = 0
+        self.held_since: int | None = None  # ns, the time of the oldest row held
+        self.now = 0  # ns
 
     def set_time(self, t: float) -> None:
-        """Current simulated time (s)."""
+        """Current simulated time (s); sends the rows held once they span BATCH_SECONDS."""
         self.rec.set_time(TIMELINE, duration=float(t))
+        self.now = _nanos(t)
+        if self.held_since is not None and self.now - self.held_since >= _nanos(BATCH_SECONDS):
+            self.send_held()
 
+    # --- batches of rows ----------------------------------------------------------------------
+    def hold(self, entity: str, columns, value) -> None:
+        """Hold one row of ``entity`` at the current time (``columns`` makes its columns)."""
+        rows = self.held.get(entity)
+        if rows is None:
+            rows = self.held[entity] = HeldRows(columns)
+        rows.times.append(self.now)
+        rows.values.append(value)
+        self.held_rows += 1
+        if self.held_since is None:
+            self.held_since = self.now
+        if self.held_rows >= BATCH_ROWS:
+            self.send_held()
+
+    def send_held(self) -> None:
+        """Send every row held, one ``send_columns`` call per entity."""
+        for entity, rows in self.held.items():
+            times = rr.TimeColumn(TIMELINE, duration=np.array(rows.times, "timedelta64[ns]"))
+            self.rec.send_columns(entity, [times], rows.columns(rows.values))
+        self.held, self.held_rows, self.held_since = {}, 0, None
+
+    def _box_columns(self, robot: str, kind: str, poses: list) -> list:
+        """The columns of ``robot_pose`` rows: poses (x, y, theta), world frame."""
+        colour, fill, label = self._box_style(robot, kind)
+        k = len(poses)
+        return rr.Boxes3D.columns(
+            half_sizes=[CAR_HALF_SIZE] * k,
+            centers=[(x, y, 0.05) for x, y, _ in poses],
+            rotation_axis_angles=[rr.RotationAxisAngle((0, 0, 1), radians=th) for *_, th in poses],
+            colors=[colour] * k,
+            fill_mode=[fill] * k,
+            labels=None if label is None else [label] * k,
+        )
+
+    def _scan_columns(self, robot: str, scans: list) -> list:
+        """The columns of ``scan`` rows: points (N_i, 3), world frame."""
+        k = len(scans)
+        positions = rr.Points3D.columns(positions=np.concatenate(scans))
+        style = rr.Points3D.columns(radii=[0.02] * k, colors=[self.colours[robot]] * k)
+        return [*positions.partition([len(p) for p in scans]), *style]
+
+    def _box_style(self, robot: str, kind: str):
+        """(colour, fill mode, label) of a robot's footprint of ``kind``."""
+        colour = self.colours[robot] if kind == "pose" else (*self.colours[robot], 110)
+        fill = "solid" if kind == "pose" else "majorwireframe"
+        return colour, fill, robot if kind == "pose" else None
+
+    # --- what is logged ------------------------------------------------------------------------
     def walls(self, segments: np.ndarray) -> None:
         """Static wall segments (N, 4) x1, y1, x2, y2 in the world frame (m)."""
         seg = np.asarray(segments, np.float32).reshape(-1, 2, 2)
@@ -133,8 +216,10 @@ class Recording:
         """A robot's pose (x, y, theta) in the world frame as its footprint; ``kind`` is
         ``pose`` (truth), ``odometry`` or ``estimate`` (SLAM)."""
         x, y, th = (float(v) for v in pose)
-        colour = self.colours[robot] if kind == "pose" else (*self.colours[robot], 110)
-        fill = "solid" if kind == "pose" else "majorwireframe"
+        if self.batch:
+            self.hold(f"world/{robot}/{kind}", partial(self._box_columns, robot, kind), (x, y, th))
+            return
+        colour, fill, label = self._box_style(robot, kind)
         self.rec.log(
             f"world/{robot}/{kind}",
             rr.Boxes3D(
@@ -143,12 +228,15 @@ class Recording:
                 rotation_axis_angles=[rr.RotationAxisAngle((0, 0, 1), radians=th)],
                 colors=[colour],
                 fill_mode=fill,
-                labels=[robot] if kind == "pose" else None,
+                labels=None if label is None else [label],
             ),
         )
 
     def scan(self, robot: str, points_world: np.ndarray) -> None:
         """A scan's returns (N, 2) in the world frame (m)."""
+        if self.batch:
+            self.hold(f"world/{robot}/scan", partial(self._scan_columns, robot), _xyz(points_world))
+            return
         self.rec.log(
             f"world/{robot}/scan",
             rr.Points3D(_xyz(points_world), radii=0.02, colors=self.colours[robot]),
@@ -167,6 +255,9 @@ class Recording:
 
     def scalar(self, quantity: str, robot: str, value: float) -> None:
         """One sample of a time series ``metrics/<quantity>/<robot>``."""
+        if self.batch:
+            self.hold(f"metrics/{quantity}/{robot}", _scalar_columns, float(value))
+            return
         self.rec.log(f"metrics/{quantity}/{robot}", rr.Scalars(float(value)))
 
     def series_style(self, quantity: str, robot: str) -> None:
@@ -323,11 +414,16 @@ class Recording:
         self.text("plan/events", message, level)
 
     def close(self) -> None:
-        """Flush everything to the file; safe to call twice."""
+        """Send the rows held and flush everything to the file; safe to call twice."""
         if self.rec is not None:
+            self.send_held()
             self.rec.flush()
             self.rec.disconnect()
             self.rec = None
+
+
+def _scalar_columns(values: list) -> list:
+    return rr.Scalars.columns(scalars=values)
 
 
 class NullRecording:

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from fleetslam.scenarios.car_slam import CarSlam, make_robot_slam
+from fleetslam.scenarios.car_slam import CarSlam, ScanOffer, make_robot_slam
 from fleetslam.scenarios.faults import CarFaults
 from fleetslam.scenarios.schema import RobotSpec
 from fleetslam.sim.world import SensorFrame
@@ -26,7 +26,7 @@ class RobotRun:
 
     name: str
     start_pose: np.ndarray
-    slam: CarSlam | None = None
+    slam: CarSlam | None = None  # or its proxy, when it runs in a worker (car_workers)
     stamps: list = field(default_factory=list)
     truth: list = field(default_factory=list)
     odometry: list = field(default_factory=list)
@@ -39,20 +39,21 @@ class RobotRun:
         start = np.array(spec.start, float)
         return cls(spec.name, start, make_robot_slam(spec), faults=CarFaults.of(spec))
 
-    def observe(self, frame: SensorFrame) -> bool:
-        """Buffer a turn and offer it to SLAM; True when SLAM used it. A parked car (before it
-        joins) is silent; during a dropout burst its scans have no returns."""
+    def observe(self, frame: SensorFrame) -> ScanOffer | None:
+        """Buffer a turn; returns the scan its SLAM is to be offered (None without SLAM). A
+        parked car (before it joins) is silent; during a dropout burst its scans have no
+        returns."""
         stamp = frame.scan.stamp + frame.scan.scan_time  # the odometry pose is the turn's end
         if not self.faults.joined(stamp):
-            return False
+            return None
         self.stamps.append(stamp)
         self.truth.append(np.asarray(frame.true_pose, float))
         self.odometry.append(np.asarray(frame.odom_pose, float))
         ranges = self.faults.seen_ranges(stamp, frame.scan.ranges)
         if self.slam is None:
-            return False
+            return None
         scan = frame.scan if ranges is frame.scan.ranges else replace(frame.scan, ranges=ranges)
-        return self.slam.add_scan(stamp, scan, frame.odom_pose)
+        return ScanOffer(self.name, stamp, scan, frame.odom_pose)
 
     def publish(self, t: float) -> None:
         """Send the current map towards the merger (lost when the link is down)."""

@@ -4,6 +4,11 @@
 at a fixed step, hands each car's scans and odometry to its consumers, and writes the run folder:
 ``scenario.yaml`` (resolved), ``recording.rrd``, ``metrics.json`` and ``trajectories/``. Whatever
 happens midway (Ctrl-C, an exception), the folder is written with ``"interrupted": true``.
+
+Three kinds of process work at once: this one (simulation, recording, planning), the cars' SLAM
+workers (``car_workers``, one per core when there are several cars) and the merger
+(``merging``). Every hand-off between them happens at a fixed point of the simulated clock, so a
+run gives the same numbers however many processes it uses.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import yaml
 
 from fleetslam.merge.result import Similarity2D
 from fleetslam.planning.clearance import inflated_obstacles
+from fleetslam.scenarios.car_workers import car_slams, worker_count
 from fleetslam.scenarios.faults import FaultSchedule
 from fleetslam.scenarios.merge_scoring import MergeScoring
 from fleetslam.scenarios.merging import MergeStage, merge_options
@@ -55,6 +61,15 @@ class RunResult:
 
 
 # --- the run ---------------------------------------------------------------------------------
+def points_to_world(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points (N, 2) of a frame at ``pose`` (x, y, theta; world frame) in the world frame (m).
+    Written out rather than a (N, 2) @ (2, 2) product: numpy hands that to multi-threaded
+    OpenBLAS, whose threads make it cost up to a millisecond when the cores are busy."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    x, y = points[:, 0], points[:, 1]
+    return np.stack([pose[0] + c * x - s * y, pose[1] + s * x + c * y], axis=1)
+
+
 class Every:
     """A period on the simulated clock: ``due(t)`` is True once per ``period`` seconds."""
 
@@ -86,22 +101,35 @@ class Stopwatch:
 class Runner:
     """Steps one scenario; ``run()`` reads as the list of steps of the pipeline."""
 
-    def __init__(self, scenario: Scenario, out_dir: Path, base_dir: Path, record: bool = True):
+    def __init__(self, scenario: Scenario, out_dir: Path, base_dir: Path, record: bool = True,
+                 slam_workers: int | None = None):  # fmt: skip
+        """``slam_workers``: processes for the cars' SLAM (None: one per core when there are
+        two cars with SLAM or more; 0: in this process)."""
         # build (and so validate) everything before the run folder is created
         self.scenario = scenario
         self.walls, self.sim = build_world(scenario, base_dir)
         self.robots = {r.name: RobotRun.of(r) for r in scenario.robots}
+        slams = {name: r.slam for name, r in self.robots.items() if r.slam is not None}
+        worker_count(slam_workers, len(slams))  # a bad number is refused before any fork
         self.faults = FaultSchedule(scenario.robots)
         spec = scenario.merge
         self.merger = MergeStage(merge_options(spec), scenario.seed) if spec else None
         self.scoring = MergeScoring(self.merger) if spec else None
         self.merge_clock = Every(spec.every, first=spec.every) if spec else None
-        if self.merger is not None:
-            self.merger.start()  # before the recording starts its threads
         self.out_dir = prepare_out_dir(out_dir, "run folder")
         self.out = OutputFolder(self.out_dir)
-        names = list(self.robots)
-        self.rec = Recording(self.out.path("recording.rrd"), names) if record else NullRecording()
+        # the processes are forked before the recording starts its threads
+        self.cars = car_slams(slams, slam_workers)
+        for name, slam in self.cars.slams.items():
+            self.robots[name].slam = slam  # its proxy, when it runs in a worker
+        try:
+            if self.merger is not None:
+                self.merger.start()
+            path = self.out.path("recording.rrd")
+            self.rec = Recording(path, list(self.robots)) if record else NullRecording()
+        except BaseException:
+            self.close_processes()
+            raise
         self.path_clock = Every(PATH_LOG_PERIOD)
         self.series_clock = Every(SERIES_PERIOD)
         self.map_clock = Every(MAP_LOG_PERIOD, first=MAP_LOG_PERIOD)
@@ -129,12 +157,22 @@ class Runner:
             raise
         finally:
             with signals_held():  # a second Ctrl-C must not cut the run folder short
-                if self.merger is not None:
-                    self.merger.close()
-                self.wall_seconds = time.perf_counter() - start
-                metrics = self.write_outputs(interrupted)
-                self.rec.close()
+                try:
+                    if self.merger is not None:
+                        self.merger.close()
+                    self.wall_seconds = time.perf_counter() - start
+                    self.cars.settle()  # a step cut short by an interrupt
+                    metrics = self.write_outputs(interrupted)
+                finally:
+                    self.rec.close()  # sends the rows it holds
+                    self.close_processes()
         return RunResult(self.out_dir, metrics, interrupted)
+
+    def close_processes(self) -> None:
+        """End the merger's and the SLAM workers' processes (no orphan is left)."""
+        if self.merger is not None:
+            self.merger.close()
+        self.cars.close()
 
     def steps(self, progress: Callable[[float, float, float], None], start: float,
               stop: StopRequest) -> None:  # fmt: skip
@@ -168,24 +206,31 @@ class Runner:
     def observe(self, frames: list[SensorFrame]) -> None:
         """Hand each new lidar turn to its car's consumers, and record it: the true pose and
         the scan every turn, the SLAM estimate at every scan SLAM used, odometry and speeds
-        every SERIES_PERIOD (a log call costs about half a millisecond)."""
+        every SERIES_PERIOD. The cars' SLAM works on the step's scans (in its workers) while
+        the turns are recorded; ``collect`` waits for it."""
         if not frames:
             return
         series_due = self.series_clock.due(self.sim.t)
+        with self.stopwatch("slam"):
+            offers = [self.robots[frame.robot].observe(frame) for frame in frames]
+            self.cars.send([offer for offer in offers if offer is not None])
         for frame in frames:
             robot, car = self.robots[frame.robot], self.sim.cars[frame.robot]
-            with self.stopwatch("slam"):
-                used = robot.observe(frame)
             if self.planner is not None and robot.name == self.planner.spec.robot:
                 self.planner.check_arrival(self.sim.t, frame.true_pose)
             with self.stopwatch("recording"):
                 scan_pose = se2.compose(frame.true_pose, car.lidar.params.mount)
-                scan = se2.transform_points(scan_pose, frame.scan.points())
+                scan = points_to_world(scan_pose, frame.scan.points())
                 self.rec.turn(robot.name, frame.true_pose, scan)
                 if series_due:
                     odometry = robot.to_world(frame.odom_pose)[0]
                     self.rec.odometry(robot.name, odometry, car.speed, robot.odometry_error())
-                if used:
+        with self.stopwatch("slam"):
+            used = iter(self.cars.collect())
+        with self.stopwatch("recording"):
+            for offer in offers:
+                if offer is not None and next(used):
+                    robot = self.robots[offer.robot]
                     estimate = robot.to_world(robot.slam.pose)[0]
                     self.rec.estimate(robot.name, estimate, robot.slam_error())
 
@@ -374,7 +419,11 @@ def run_scenario(
     base_dir: str | Path = ".",
     record: bool = True,
     progress=None,
+    slam_workers: int | None = None,
 ) -> RunResult:
     """Run a validated scenario and write its run folder ``out_dir``; ``base_dir`` resolves
-    relative paths in the scenario (its file's folder). Returns the metrics."""
-    return Runner(scenario, Path(out_dir), Path(base_dir), record).run(progress)
+    relative paths in the scenario (its file's folder); ``slam_workers`` processes run the
+    cars' SLAM (None: one per core when there are several cars; 0: in this process; the
+    numbers are the same either way). Returns the metrics."""
+    runner = Runner(scenario, Path(out_dir), Path(base_dir), record, slam_workers)
+    return runner.run(progress)

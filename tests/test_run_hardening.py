@@ -137,14 +137,18 @@ def test_boundary_r_and_T_run(tmp_path):
 FLEETSLAM = [sys.executable, "-m", "fleetslam.scenarios"]
 
 
-def start_run(tmp_path: Path, duration: float) -> tuple[subprocess.Popen, Path]:
+def start_run(tmp_path: Path, duration: float, *options: str,
+              cars: int = 1) -> tuple[subprocess.Popen, Path]:  # fmt: skip
     scenario = tmp_path / "s.yaml"
     raw = room(duration=duration)
     raw["robots"][0].update(route=[[6, 3], [6, 4.5], [2, 4.5], [2, 3]], loop_route=True)
+    if cars == 2:
+        raw["robots"].append(robot(name="q2", start=[6.0, 4.5, 3.14159], loop_route=True,
+                                   route=[[2, 4.5], [2, 3], [6, 3], [6, 4.5]]))  # fmt: skip
     scenario.write_text(yaml.safe_dump(raw))
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [*FLEETSLAM, "run", str(scenario), "--out", str(out)],
+        [*FLEETSLAM, "run", str(scenario), "--out", str(out), *options],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -193,6 +197,53 @@ def test_sigkill_leaves_the_last_metrics_checkpoint(tmp_path):
     metrics = read_strict(out / "metrics.json")
     assert metrics["interrupted"] is True and metrics["sim_seconds"] >= first > 0
     assert "q1" in metrics["robots"]
+
+
+def children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (from /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "how, code",
+    [("SIGTERM", 143), ("SIGKILL", -signal.SIGKILL), ("Ctrl-C to the group", 130)],
+)
+def test_no_slam_worker_outlives_its_run(tmp_path, how, code):
+    proc, out = start_run(tmp_path, 600.0, "--slam-workers", "2", cars=2)
+    wait_for(out / "metrics.json", proc)
+    workers = children(proc.pid)
+    assert len(workers) == 2, workers  # the two cars' SLAM workers (no merger here)
+    if how.startswith("Ctrl-C"):  # the workers get it too, and leave it to the runner
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(getattr(signal, how))
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == code, stderr
+    deadline = time.monotonic() + 10.0  # after a SIGKILL a worker sees its parent gone
+    while any(running(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(running(pid) for pid in workers)
+    metrics = read_strict(out / "metrics.json")
+    assert metrics["interrupted"] is True and set(metrics["robots"]) == {"q1", "q2"}
+    if how != "SIGKILL":  # the folder was written from the workers' SLAM
+        for robot in metrics["robots"].values():
+            assert robot["scans_used"] > 0 and "slam_failure" not in robot
 
 
 def test_a_signal_stops_the_loop_at_the_next_check_and_a_second_at_once():
