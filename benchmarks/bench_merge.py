@@ -2,6 +2,8 @@
 error against ground truth, medians. Run from the repo root:
 
     .venv/bin/python benchmarks/bench_merge.py [--trials N] [--seed S] [--quick]
+        [--only sim|real|speed|dense] [--methods feature,...]
+        [--dense-search full|coarse-to-fine|both]
 
 (a) simulated maps: crops (13 x 10 m) of sim's office floor plan, rendered straight from its
     walls at every resolution pair from {8, 10, 16, 20, 25} cells/m, b rotated by a random
@@ -14,6 +16,16 @@ error against ground truth, medians. Run from the repo root:
 (c) speed: two 500 x 500 maps (the AWS small house map and a rotated copy; two fully known
     office crops at 25 cells/m), KAZE + SIFT + MSAC;
     six maps (five office crops and one of the warehouse) through the topology graph.
+
+(d) the feature method's dense fallback alone (merge.feature.dense_fallback_hypotheses) on the
+    pairs of (a) and (b) and on pairs that share nothing (sim crops apart, another building's
+    cut): pairs with a right accepted dense hypothesis (rotation <= 0.5 deg, translation <= one
+    cell, after ICP, before the winner's self-similarity check), pairs with a wrong one, time.
+    Only a few pairs of (a)-(c) reach the fallback, so this measures it on many more.
+
+--dense-search: the feature method's FeatureOptions.dense_search (issue 13); "both" runs every
+pair with "full" (the search before issue 13) and "coarse-to-fine", interleaved, with the
+feature cache cleared before every call so that neither reuses the other's features.
 
 Baseline: the ROS multirobot_map_merge way (merge.baseline: AKAZE at native resolution, RANSAC
 partial affine, confidence only), composited by max.
@@ -36,9 +48,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import fleetslam.merge.feature as feature_module  # noqa: E402
+from fleetslam.merge.correlation import SEARCHES  # noqa: E402
 from fleetslam.merge.evaluation import transform_error  # noqa: E402
+from fleetslam.merge.feature import FeatureOptions, dense_fallback_hypotheses  # noqa: E402
 from fleetslam.merge.methods import pair_method  # noqa: E402
 from fleetslam.merge.pipeline import merge_maps  # noqa: E402
+from fleetslam.merge.refinement import WallICP  # noqa: E402
+from fleetslam.merge.verification import PairVerifier  # noqa: E402
 from fleetslam.slam import se2  # noqa: E402
 from fleetslam.slam.map_server import read_map  # noqa: E402
 from fleetslam.slam.occupancy_map import OccupancyMap  # noqa: E402
@@ -48,6 +65,33 @@ RESOLUTIONS = (8, 10, 16, 20, 25)
 SIZE = (13.0, 10.0)
 DATA = ROOT.parent / "shared" / "data"
 METHODS = ("feature", "histogram", "baseline")
+
+
+def variants(methods, dense_search: str | None) -> list[tuple[str, str, dict]]:
+    """(row label, pair method, its options) for each method; the feature method once per
+    ``dense_search`` mode ("both": both, None: its default)."""
+    out = []
+    for m in methods:
+        if m == "feature" and dense_search is not None:
+            modes = SEARCHES if dense_search == "both" else (dense_search,)
+            out += [(f"feature [{d}]", m, {"dense_search": d}) for d in modes]
+        else:
+            out.append((m, m, {}))
+    return out
+
+
+def alternate(items: list, k: int) -> list:
+    """``items`` in order for even ``k``, reversed for odd: variants timed side by side take
+    turns at going first (the first after a cold cache may pay for warming the machine's)."""
+    return items if k % 2 == 0 else items[::-1]
+
+
+def cold(enabled: bool) -> None:
+    """Forget the feature method's cached images and features (merge.feature.FEATURE_CACHE,
+    when there is one), so that a variant run second on a pair does not reuse the first's."""
+    cache = getattr(feature_module, "FEATURE_CACHE", None)
+    if enabled and cache is not None:
+        cache.clear()
 
 
 def office():
@@ -99,22 +143,25 @@ def fmt(x, digits=3) -> str:
     return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{digits}f}"
 
 
-def bench_sim(trials: int, seed: int, methods) -> None:
+def bench_sim(trials: int, seed: int, methods, dense_search=None) -> None:
     walls, seeds = office()
     pairs = list(itertools.combinations_with_replacement(RESOLUTIONS, 2))
+    runs = variants(methods, dense_search)
+    labels = [label for label, _, _ in runs]
     stats = {
-        m: dict(ok=0, n=0, wrong=0, rot=[], tr=[], cells=[], t=[], fm=0, neg=0) for m in methods
+        m: dict(ok=0, n=0, wrong=0, rot=[], tr=[], cells=[], t=[], fm=0, neg=0) for m in labels
     }
-    per_pair = {m: {} for m in methods}
+    per_pair = {m: {} for m in labels}
     rng = np.random.default_rng(seed)
     for r_a, r_b in pairs:
         for k in range(trials):
             a, b, t = sim_pair(rng, walls, seeds, r_a, r_b)
             cell = max(1.0 / r_a, 1.0 / r_b)
-            for m in methods:
-                res = pair_method(m)(a, b, rng=np.random.default_rng(seed * 1000 + k))
+            for label, m, kw in alternate(runs, k):
+                cold(dense_search == "both")
+                res = pair_method(m)(a, b, rng=np.random.default_rng(seed * 1000 + k), **kw)
                 ok, rot, tr = score(res, t, b, cell)
-                s = stats[m]
+                s = stats[label]
                 s["n"] += 1
                 s["ok"] += ok
                 s["wrong"] += bool(res.accepted and not ok)
@@ -123,15 +170,17 @@ def bench_sim(trials: int, seed: int, methods) -> None:
                     s["rot"].append(rot)
                     s["tr"].append(tr)
                     s["cells"].append(tr / cell)
-                per_pair[m].setdefault((r_a, r_b), []).append(ok)
+                per_pair[label].setdefault((r_a, r_b), []).append(ok)
         for k in range(max(1, trials // 2)):
             a, b, _ = sim_pair(rng, walls, seeds, r_a, r_b, overlapping=False)
-            for m in methods:
-                res = pair_method(m)(a, b, rng=np.random.default_rng(seed * 1000 + k))
-                stats[m]["neg"] += 1
-                stats[m]["fm"] += bool(res.accepted)
+            for label, m, kw in alternate(runs, k):
+                cold(dense_search == "both")
+                res = pair_method(m)(a, b, rng=np.random.default_rng(seed * 1000 + k), **kw)
+                stats[label]["neg"] += 1
+                stats[label]["fm"] += bool(res.accepted)
+                stats[label]["t"].append(res.seconds)
     rows = []
-    for m in methods:
+    for m in labels:
         s = stats[m]
         rows.append(
             [
@@ -141,6 +190,7 @@ def bench_sim(trials: int, seed: int, methods) -> None:
                 fmt(np.median(s["tr"]) if s["tr"] else None),
                 fmt(np.median(s["cells"]) if s["cells"] else None, 2),
                 fmt(float(np.median(s["t"]))),
+                fmt(float(np.mean(s["t"]))),
                 f"{s['wrong']}/{s['n']}",
                 f"{s['fm']}/{s['neg']}",
             ]
@@ -153,14 +203,15 @@ def bench_sim(trials: int, seed: int, methods) -> None:
             "median rot err (deg)",
             "median trans err (m)",
             "median trans err (cells)",
-            "median time (s)",
+            "median time per pair, with the disjoint ones (s)",
+            "mean time per pair (s)",
             "accepted but wrong",
             "false merges (no overlap)",
         ],
         rows,
     )
     header = ["r_a \\ r_b"] + [str(r) for r in RESOLUTIONS]
-    for m in methods:
+    for m in labels:
         grid = []
         for r_a in RESOLUTIONS:
             row = [str(r_a)]
@@ -179,12 +230,14 @@ def load_mapcuts():
     return mod
 
 
-def bench_real(seeds, methods) -> None:
+def bench_real(seeds, methods, dense_search=None) -> None:
     if not (DATA / "maps").is_dir():
         print("\n(b) skipped: ../shared/data/maps not found")
         return
     mapcuts = load_mapcuts()
-    stats = {m: dict(ok=0, n=0, wrong=0, rot=[], cells=[], t=[], fm=0, neg=0) for m in methods}
+    runs = variants(methods, dense_search)
+    labels = [label for label, _, _ in runs]
+    stats = {m: dict(ok=0, n=0, wrong=0, rot=[], cells=[], t=[], fm=0, neg=0) for m in labels}
     with tempfile.TemporaryDirectory() as tmp:
         for s in seeds:
             out = Path(tmp) / str(s)
@@ -193,9 +246,10 @@ def bench_real(seeds, methods) -> None:
             cases = json.loads((out / "cases.json").read_text())
             loaded = [(read_map(out / c["a"]), read_map(out / c["b"]), c) for c in cases]
             for i, (a, b, c) in enumerate(loaded):
-                for m in methods:
-                    res = pair_method(m)(a, b, rng=np.random.default_rng(s))
-                    st = stats[m]
+                for label, m, kw in alternate(runs, i):
+                    cold(dense_search == "both")
+                    res = pair_method(m)(a, b, rng=np.random.default_rng(s), **kw)
+                    st = stats[label]
                     st["n"] += 1
                     st["t"].append(res.seconds)
                     if res.accepted and res.transform is not None:
@@ -207,12 +261,14 @@ def bench_real(seeds, methods) -> None:
                         st["wrong"] += not good
                 # a crop of another building: must be rejected
                 other = loaded[(i + 2) % len(loaded)]
-                for m in methods:
-                    res = pair_method(m)(a, other[1], rng=np.random.default_rng(s))
-                    stats[m]["neg"] += 1
-                    stats[m]["fm"] += bool(res.accepted)
+                for label, m, kw in alternate(runs, i + 1):
+                    cold(dense_search == "both")
+                    res = pair_method(m)(a, other[1], rng=np.random.default_rng(s), **kw)
+                    stats[label]["neg"] += 1
+                    stats[label]["fm"] += bool(res.accepted)
+                    stats[label]["t"].append(res.seconds)
     rows = []
-    for m in methods:
+    for m in labels:
         s = stats[m]
         rows.append(
             [
@@ -221,6 +277,7 @@ def bench_real(seeds, methods) -> None:
                 fmt(np.median(s["rot"]) if s["rot"] else None),
                 fmt(np.median(s["cells"]) if s["cells"] else None, 2),
                 fmt(float(np.median(s["t"]))),
+                fmt(float(np.mean(s["t"]))),
                 f"{s['wrong']}/{s['n']}",
                 f"{s['fm']}/{s['neg']}",
             ]
@@ -232,7 +289,8 @@ def bench_real(seeds, methods) -> None:
             "within 0.5 deg and 1 cell",
             "median rot err (deg)",
             "median err at b's centre (cells)",
-            "median time (s)",
+            "median time per pair, with the disjoint ones (s)",
+            "mean time per pair (s)",
             "accepted but wrong",
             "false merges (other building)",
         ],
@@ -249,27 +307,40 @@ def rotated_copy(grid: OccupancyMap, degrees: float) -> OccupancyMap:
     return OccupancyMap.from_occupancy_matrix(np.round(out).astype(np.int8), grid.resolution)
 
 
-def bench_speed(runs: int, seed: int) -> None:
+def timed_pairs(a, b, runs: int, seed: int, methods, dense_search, both: bool) -> list:
+    """[(label, median total s, median (t_detection, t_description, t_matching, t_estimation),
+    last result)] of every variant on the pair (b -> a), the ``runs`` runs interleaved: run k
+    of every variant, then run k + 1, so that the machine's load falls on all alike."""
+    found = {label: ([], []) for label, _, _ in variants(methods, dense_search)}
+    last = {}
+    for k in range(runs):
+        for label, m, kw in alternate(variants(methods, dense_search), k):
+            cold(both)
+            res = pair_method(m)(a, b, rng=np.random.default_rng(seed + k), **kw)
+            found[label][0].append(res.seconds)
+            found[label][1].append(
+                (res.t_detection, res.t_description, res.t_matching, res.t_estimation)
+            )
+            last[label] = res
+    return [
+        (label, float(np.median(t)), np.median(np.array(p), 0), last[label])
+        for label, (t, p) in found.items()
+    ]
+
+
+def bench_speed(runs: int, seed: int, methods=METHODS, dense_search=None) -> None:
     rows = []
+    both = dense_search == "both"
     path = DATA / "maps" / "aws_small_house" / "map.yaml"
     if path.is_file():
         a = read_map(path)
         b = rotated_copy(a, 23.0)
-        for m in METHODS:
-            times, parts = [], []
-            for k in range(runs):
-                res = pair_method(m)(a, b, rng=np.random.default_rng(seed + k))
-                times.append(res.seconds)
-                parts.append((res.t_detection, res.t_description, res.t_matching, res.t_estimation))
-            p = np.median(np.array(parts), 0)
+        for label, total, p, res in timed_pairs(a, b, runs, seed, methods, dense_search, both):
             rows.append(
                 [
-                    f"{m} (AWS house 500 x 500: known box 258 x 409)",
-                    fmt(float(np.median(times))),
-                    fmt(p[0]),
-                    fmt(p[1]),
-                    fmt(p[2]),
-                    fmt(p[3]),
+                    f"{label} (AWS house 500 x 500: known box 258 x 409)",
+                    fmt(total),
+                    *(fmt(x) for x in p),
                     "accepted" if res.accepted else f"rejected: {res.reason}",
                 ]
             )
@@ -278,22 +349,13 @@ def bench_speed(runs: int, seed: int) -> None:
     pa, pb = crop_pose((11, 10.5), (20, 20), 0.0), crop_pose((17, 9.5), (20, 20), 0.4)
     a = render(walls, pa, (20, 20), 0.04, seeds)
     b = render(walls, pb, (20, 20), 0.04, seeds)
-    for m in METHODS:
-        times, parts = [], []
-        for k in range(runs):
-            res = pair_method(m)(a, b, rng=np.random.default_rng(seed + k))
-            times.append(res.seconds)
-            parts.append((res.t_detection, res.t_description, res.t_matching, res.t_estimation))
-        p = np.median(np.array(parts), 0)
+    for label, total, p, res in timed_pairs(a, b, runs, seed, methods, dense_search, both):
         ok, rot, tr = score(res, truth(pa, pb), b, 0.04)
         rows.append(
             [
-                f"{m} (office 500 x 500, all known)",
-                fmt(float(np.median(times))),
-                fmt(p[0]),
-                fmt(p[1]),
-                fmt(p[2]),
-                fmt(p[3]),
+                f"{label} (office 500 x 500, all known)",
+                fmt(total),
+                *(fmt(x) for x in p),
                 f"right (rot {rot:.3f} deg, {tr:.3f} m)" if ok else f"not right: {res.reason}",
             ]
         )
@@ -307,29 +369,37 @@ def bench_speed(runs: int, seed: int) -> None:
     maps = [render(walls, p, SIZE, r, seeds) for p, r in zip(poses, res_list, strict=True)]
     maps.append(render(warehouse, crop_pose((15, 10), SIZE, 0.4), SIZE, 0.05, [(15.0, 10.4)]))
     names = [f"car{i}" for i in range(5)] + ["warehouse"]
+    searches = [None] if dense_search is None else SEARCHES if both else [dense_search]
     for topology in ("graph", "star"):
-        times = []
-        for k in range(runs):
-            t0 = time.perf_counter()
-            result = merge_maps(maps, names, topology=topology, rng=np.random.default_rng(k))
-            times.append(time.perf_counter() - t0)
-        good = 0
-        for name, grid, pose in zip(names[1:5], maps[1:5], poses[1:5], strict=True):
-            place = result.placement(name)
-            if place.merged:
-                e = transform_error(place.transform, truth(poses[0], pose), grid)
-                good += e.rotation_deg <= 0.5 and e.translation_m <= grid.resolution
-        rows.append(
-            [
-                f"6 maps, {topology}",
-                fmt(float(np.median(times))),
-                "",
-                "",
-                "",
-                "",
-                f"{good}/4 placed right, merged {result.merged}",
-            ]
-        )
+        times = {search: [] for search in searches}
+        results = {}
+        for k in range(runs):  # interleaved, as in timed_pairs
+            for search in alternate(searches, k):
+                kw = {} if search is None else {"dense_search": search}
+                cold(both)
+                t0 = time.perf_counter()
+                results[search] = merge_maps(
+                    maps, names, topology=topology, rng=np.random.default_rng(k), **kw
+                )
+                times[search].append(time.perf_counter() - t0)
+        for search in searches:
+            result, good = results[search], 0
+            for name, grid, pose in zip(names[1:5], maps[1:5], poses[1:5], strict=True):
+                place = result.placement(name)
+                if place.merged:
+                    e = transform_error(place.transform, truth(poses[0], pose), grid)
+                    good += e.rotation_deg <= 0.5 and e.translation_m <= grid.resolution
+            rows.append(
+                [
+                    f"6 maps, {topology}" + ("" if search is None else f" [{search}]"),
+                    fmt(float(np.median(times[search]))),
+                    "",
+                    "",
+                    "",
+                    "",
+                    f"{good}/4 placed right, merged {result.merged}",
+                ]
+            )
     table(
         f"(c) speed, median of {runs} runs",
         [
@@ -345,22 +415,157 @@ def bench_speed(runs: int, seed: int) -> None:
     )
 
 
+def dense_only(a, b, modes) -> dict[str, tuple[list, float]]:
+    """The dense fallback alone on the pair (b -> a), as the feature method runs it when no
+    feature hypothesis passes (no feature matches here), once per dense_search mode: the
+    accepted hypotheses' transforms and the seconds it took."""
+    o = FeatureOptions()
+    coarse = max(a.resolution, b.resolution)
+    none = np.zeros((0, 2))
+    out = {}
+    for mode in modes:
+        t0 = time.perf_counter()
+        verifier = PairVerifier(
+            a,
+            b,
+            coarse,
+            min_inliers=o.min_inliers,
+            min_acceptance=o.min_acceptance,
+            min_wall_agreement=o.min_wall_agreement,
+            min_overlap_fraction=o.min_overlap_fraction,
+            max_self_similarity=o.max_self_similarity,
+            tolerance_m=o.wall_tolerance,
+            distinct_wall_agreement=o.distinct_wall_agreement,
+        )
+        hyps = dense_fallback_hypotheses(
+            a, b, coarse, WallICP(a, b), verifier, none, none, 0.0, o.dense_candidates, mode
+        )
+        accepted = [h.transform for h in hyps if h.verdict.accepted]
+        out[mode] = (accepted, time.perf_counter() - t0)
+    return out
+
+
+def bench_dense(trials: int, seed: int, seeds, dense_search: str) -> None:
+    """(d): the dense fallback alone, per dense_search mode, on the pairs of (a) and (b) and on
+    as many pairs that share nothing."""
+    modes = SEARCHES if dense_search == "both" else (dense_search,)
+    stats = {m: dict(ok=0, n=0, wrong=0, fm=0, neg=0, t=[], rot=[], cells=[]) for m in modes}
+
+    turn = itertools.count()  # pairs so far: the modes take turns at going first
+
+    def positive(a, b, right):
+        for mode, (accepted, seconds) in dense_only(a, b, alternate(modes, next(turn))).items():
+            s = stats[mode]
+            s["n"] += 1
+            s["t"].append(seconds)
+            good = [g for g in (right(t) for t in accepted) if g[0]]
+            s["ok"] += bool(good)
+            s["wrong"] += bool(accepted) and not good
+            if good:
+                s["rot"].append(min(g[1] for g in good))
+                s["cells"].append(min(g[2] for g in good))
+
+    def negative(a, b):
+        for mode, (accepted, seconds) in dense_only(a, b, alternate(modes, next(turn))).items():
+            stats[mode]["neg"] += 1
+            stats[mode]["fm"] += bool(accepted)
+            stats[mode]["t"].append(seconds)
+
+    walls, plan_seeds = office()
+    rng = np.random.default_rng(seed)
+    for r_a, r_b in itertools.combinations_with_replacement(RESOLUTIONS, 2):
+        cell = max(1.0 / r_a, 1.0 / r_b)
+        for _ in range(trials):
+            a, b, t = sim_pair(rng, walls, plan_seeds, r_a, r_b)
+
+            def right(est, t=t, b=b, cell=cell):
+                e = transform_error(est, t, b)
+                ok = e.rotation_deg <= 0.5 and e.translation_m <= cell
+                return ok, e.rotation_deg, e.translation_m / cell
+
+            positive(a, b, right)
+        for _ in range(max(1, trials // 2)):
+            negative(*sim_pair(rng, walls, plan_seeds, r_a, r_b, overlapping=False)[:2])
+    if (DATA / "maps").is_dir():
+        mapcuts = load_mapcuts()
+        with tempfile.TemporaryDirectory() as tmp:
+            for s in seeds:
+                out = Path(tmp) / str(s)
+                out.mkdir()
+                mapcuts.cut_all(str(DATA), str(out), s)
+                cases = json.loads((out / "cases.json").read_text())
+                loaded = [(read_map(out / c["a"]), read_map(out / c["b"]), c) for c in cases]
+                for i, (a, b, c) in enumerate(loaded):
+
+                    def right(est, c=c):
+                        rot, err = mapcuts.error(c, est.as_dict())
+                        return rot <= 0.5 and err <= c["cell"], rot, err / c["cell"]
+
+                    positive(a, b, right)
+                    negative(a, loaded[(i + 2) % len(loaded)][1])
+    rows = []
+    for mode in modes:
+        s = stats[mode]
+        rows.append(
+            [
+                mode,
+                f"{s['ok']}/{s['n']}",
+                f"{s['wrong']}/{s['n']}",
+                f"{s['fm']}/{s['neg']}",
+                fmt(np.median(s["rot"]) if s["rot"] else None),
+                fmt(np.median(s["cells"]) if s["cells"] else None, 2),
+                fmt(float(np.median(s["t"]))),
+                fmt(float(np.mean(s["t"]))),
+            ]
+        )
+    real = "and (b) " if (DATA / "maps").is_dir() else ""
+    table(
+        f"(d) the dense fallback alone on the pairs of (a) {real}(seed {seed}) and on pairs "
+        "sharing nothing",
+        [
+            "dense_search",
+            "right hypothesis accepted",
+            "only wrong ones accepted",
+            "disjoint pairs with one accepted",
+            "median rot err of the right (deg)",
+            "median trans err of the right (cells)",
+            "median time per pair (s)",
+            "mean time per pair (s)",
+        ],
+        rows,
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=4, help="sim trials per resolution pair")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="1 trial, one mapcuts seed, 2 runs")
-    ap.add_argument("--only", choices=["sim", "real", "speed"], default=None)
+    ap.add_argument("--only", choices=["sim", "real", "speed", "dense"], default=None)
+    ap.add_argument(
+        "--methods",
+        default=",".join(METHODS),
+        help=f"comma-separated pair methods of (a)-(c), default {','.join(METHODS)}",
+    )
+    ap.add_argument(
+        "--dense-search",
+        choices=[*SEARCHES, "both"],
+        default=None,
+        help="the feature method's dense_search (default: its default); both: side by side",
+    )
     args = ap.parse_args()
+    methods = [m for m in args.methods.split(",") if m]
     trials = 1 if args.quick else args.trials
     runs = 2 if args.quick else 5
     seeds = [args.seed] if args.quick else [args.seed, args.seed + 1, args.seed + 2]
     if args.only in (None, "sim"):
-        bench_sim(trials, args.seed, METHODS)
+        bench_sim(trials, args.seed, methods, args.dense_search)
     if args.only in (None, "real"):
-        bench_real(seeds, METHODS)
+        bench_real(seeds, methods, args.dense_search)
     if args.only in (None, "speed"):
-        bench_speed(runs, args.seed)
+        bench_speed(runs, args.seed, methods, args.dense_search)
+    if args.only in (None, "dense"):
+        bench_dense(trials, args.seed, seeds, args.dense_search or "both")
 
 
 if __name__ == "__main__":
