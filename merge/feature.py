@@ -12,16 +12,31 @@ by agreeing free cells, stays near 0.9 for wrong transforms."""
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 
-from fleetslam.merge.correlation import dense_hypotheses
+from fleetslam.merge.correlation import (
+    SEARCHES,
+    dense_hypotheses,
+    far_free_space,
+    hopeless_pair,
+    icp_reach,
+    refine_dense,
+)
 from fleetslam.merge.estimation import ESTIMATORS, MODELS, SampleConsensus
-from fleetslam.merge.features import FeatureExtractor, Features, check_combination, match_features
+from fleetslam.merge.features import (
+    DESCRIPTORS,
+    FeatureExtractor,
+    Features,
+    check_combination,
+    match_features,
+)
 from fleetslam.merge.methods import options_of, register_pair_method
-from fleetslam.merge.occupancy_image import OccupancyImage, occupancy_image
+from fleetslam.merge.occupancy_image import OccupancyImage, map_version, occupancy_image
 from fleetslam.merge.refinement import WallICP
 from fleetslam.merge.result import PairResult, Similarity2D, confidence
 from fleetslam.merge.verification import MIN_ACCEPTANCE, MIN_INLIERS, PairVerifier, Verdict
@@ -47,6 +62,89 @@ def frontier_mask(oi: OccupancyImage, margin: int) -> np.ndarray | None:
 
 def extract(oi: OccupancyImage, extractor: FeatureExtractor, margin: int) -> Features:
     return extractor.extract(oi.image, frontier_mask(oi, margin))
+
+
+class FeatureCache:
+    """Occupancy images and their features, computed once per map content and rendering: the
+    central merger matches every map against every other one, merge after merge, and a map
+    that did not change renders and extracts to the same bytes every time (KAZE, SIFT and the
+    other detectors here are deterministic functions of the image; none draws from OpenCV's
+    RNG, so skipping them leaves the RNG stream of a pair untouched and results bit-identical).
+
+    The key is the map's content digest (``merge.occupancy_image.map_version``), the pixel size
+    (metres) and every option that changes the image or its features (unknown grey, blur, wall
+    radius, detector, descriptor, frontier margin). Least recently used entries go beyond
+    ``max_entries`` or ``max_bytes`` (images, matrices and descriptors counted), so old versions
+    of a growing map fall out on their own. An entry keeps no reference to its map: a hit is
+    handed back with the caller's (equal) map as its ``grid``."""
+
+    def __init__(self, max_entries: int = 192, max_bytes: int = 128 * 2**20):
+        self.max_entries, self.max_bytes = max_entries, max_bytes
+        self._entries: OrderedDict[tuple, tuple[OccupancyImage, Features, int]] = OrderedDict()
+        self._bytes = 0
+        self._off = False
+        self.hits = self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def clear(self) -> None:
+        self._entries.clear()
+        self._bytes = 0
+
+    @contextmanager
+    def disabled(self):
+        """Within: every image and its features are computed afresh, nothing is kept (the
+        merger's "before issue 13" mode, for the benchmark's before/after)."""
+        was, self._off = self._off, True
+        try:
+            yield self
+        finally:
+            self._off = was
+
+    def image_features(
+        self, grid: OccupancyMap, pixel_size: float, o: FeatureOptions
+    ) -> tuple[OccupancyImage, Features]:
+        """The occupancy image of ``grid`` at ``pixel_size`` metres per pixel rendered as ``o``
+        says, and its features kept ``o.frontier_margin`` pixels from frontiers. On a hit the
+        features' timings are 0 (nothing was detected or described this time). The arrays are
+        read-only: they are shared with later calls."""
+        key = (
+            map_version(grid),
+            float(pixel_size),
+            o.unknown_value,
+            o.blur,
+            o.wall_radius,
+            o.detector,
+            o.descriptor,
+            o.frontier_margin,
+        )
+        hit = None if self._off else self._entries.get(key)
+        if hit is not None:
+            self._entries.move_to_end(key)
+            self.hits += 1
+            oi, f, _ = hit
+            return replace(oi, grid=grid), replace(f, t_detection=0.0, t_description=0.0)
+        self.misses += 1
+        render = dict(unknown_value=o.unknown_value, blur=o.blur, wall_radius=o.wall_radius)
+        oi = occupancy_image(grid, pixel_size, **render)
+        f = extract(oi, FeatureExtractor(o.detector, o.descriptor), o.frontier_margin)
+        if self._off:
+            return oi, f
+        arrays = [a for a in (oi.image, oi.matrix, f.points, f.descriptors) if a is not None]
+        for a in arrays:
+            a.flags.writeable = False
+        size = sum(a.nbytes for a in arrays)
+        self._entries[key] = (replace(oi, grid=None), f, size)
+        self._bytes += size
+        while len(self._entries) > self.max_entries or self._bytes > self.max_bytes:
+            self._bytes -= self._entries.popitem(last=False)[1][2]
+        return oi, f
+
+
+# One per process, like functools.lru_cache: the pair method's signature (merge.methods) has no
+# room for a cache argument, and entries are keyed by content, so sharing them is always safe.
+FEATURE_CACHE = FeatureCache()
 
 
 def _distinct(t: Similarity2D, u: Similarity2D, at: np.ndarray, distance: float) -> bool:
@@ -132,17 +230,27 @@ def dense_fallback_hypotheses(
     pb: np.ndarray,
     threshold: float,
     candidates: int,
+    dense_search: str = "coarse-to-fine",
 ) -> list[Hypothesis]:
     """Hypotheses from merge.correlation (orientation spectrum + wall cross-correlation) when the
     features gave none that passes: the ``candidates`` best, refined by ICP from up to half a
-    metre and verified on the maps alone; their inliers are the feature matches they explain."""
-    out = []
-    for transform, _score in dense_hypotheses(a, b, pixel_size)[:candidates]:
-        if icp is not None:
-            # from a degree or so off: a wide pass, then a tight one from where it settled
-            transform = icp.refine(transform, max(0.5, 4 * pixel_size))
-            transform = icp.refine(transform, 2 * pixel_size)
-        verdict = verifier.verify(transform, None, check_self_similarity=False)
+    metre and verified on the maps alone; their inliers are the feature matches they explain.
+
+    ``dense_search`` (merge.correlation.SEARCHES): "full" is the search and the refinement of
+    every candidate as before issue 13; "coarse-to-fine" searches coarse to fine, gives up at
+    once on a pair no transform can pass, and spares the ICP of hypotheses that cannot pass
+    (see merge.correlation.refine_dense) or that start within two pixels of a better one."""
+    screen = dense_search != "full"
+    if screen and hopeless_pair(verifier):
+        return []
+    far_free = far_free_space(verifier.ma, icp_reach(verifier, pixel_size)) if screen else None
+    corners = probe_points(b, np.zeros((0, 2)))
+    out, starts = [], []
+    for start, _score in dense_hypotheses(a, b, pixel_size, search=dense_search)[:candidates]:
+        if screen and any(not _distinct(start, s, corners, 2 * pixel_size) for s in starts):
+            continue  # its ICP would retrace that of the better one
+        starts.append(start)
+        transform, verdict = refine_dense(start, icp, verifier, pixel_size, far_free)
         near = np.linalg.norm(transform.apply(pb) - pa, axis=1) < threshold if len(pa) else []
         out.append(Hypothesis(np.nonzero(near)[0], transform, verdict, dense=True))
     return out
@@ -203,11 +311,15 @@ class FeatureOptions:
     blur: float = 1.0
     wall_radius: int = 1
     fallback_pixel_sizes: tuple[float, ...] = ()
+    # how the dense fallback searches and screens (merge.correlation.SEARCHES; "full": as
+    # before issue 13, for before/after benchmarks)
+    dense_search: str = "coarse-to-fine"
 
     def __post_init__(self):
         check_combination(self.detector, self.descriptor)
         ESTIMATORS.lookup(self.estimator)
         one_of(self.model, MODELS, "model")
+        one_of(self.dense_search, SEARCHES, "dense_search")
         if isinstance(self.pixel_size, str) and self.pixel_size not in ("coarse", "fine"):
             raise FleetslamError(
                 f"pixel_size is metres, 'coarse' or 'fine', not {self.pixel_size!r}"
@@ -250,11 +362,10 @@ def _feature_pair_at(
     elif pixel_size == "fine":
         pixel_size = min(a.resolution, b.resolution)
     pixel_size = float(pixel_size)
-    extractor = FeatureExtractor(o.detector, o.descriptor)
-    render = dict(unknown_value=o.unknown_value, blur=o.blur, wall_radius=o.wall_radius)
-    ia, ib = occupancy_image(a, pixel_size, **render), occupancy_image(b, pixel_size, **render)
-    margin = o.frontier_margin
-    fa, fb = extract(ia, extractor, margin), extract(ib, extractor, margin)
+    # images and features come from the cache when the same map content was seen before
+    ia, fa = FEATURE_CACHE.image_features(a, pixel_size, o)
+    ib, fb = FEATURE_CACHE.image_features(b, pixel_size, o)
+    norm = DESCRIPTORS.lookup(o.descriptor).norm
     result = PairResult(name_a, name_b, None, method="feature")
     result.keypoints_a, result.keypoints_b = len(fa), len(fb)
     result.t_detection = fa.t_detection + fb.t_detection
@@ -262,7 +373,7 @@ def _feature_pair_at(
 
     t1 = time.perf_counter()
     ratio = RATIO if o.ratio is None else o.ratio
-    pairs = match_features(fa, fb, extractor.norm, ratio, bool(o.cross_check))
+    pairs = match_features(fa, fb, norm, ratio, bool(o.cross_check))
     result.t_matching = time.perf_counter() - t1
     result.matches = len(pairs)
     pa = ia.pixel_to_world(fa.points[pairs[:, 0]]) if len(pairs) else np.zeros((0, 2))
@@ -298,7 +409,7 @@ def _feature_pair_at(
     )
     if o.dense_fallback and not any(h.verdict.accepted for h in hypotheses):
         hypotheses += dense_fallback_hypotheses(
-            a, b, coarse, icp, verifier, pa, pb, threshold, o.dense_candidates
+            a, b, coarse, icp, verifier, pa, pb, threshold, o.dense_candidates, o.dense_search
         )
     result.t_estimation = time.perf_counter() - t2
 

@@ -33,6 +33,21 @@ def global_frame(
     return (float(lo[0]), float(lo[1]), 0.0), (max(rows, 1), max(cols, 1))
 
 
+def _footprint(
+    grid: OccupancyMap, transform: Similarity2D, target: OccupancyMap
+) -> tuple[tuple[int, int], tuple[int, int]]:
+    """(row range, column range), half-open, of the target cells that ``grid`` carried by
+    ``transform`` can cover: its transformed corners' bounding box, a cell of margin."""
+    h, w = grid.shape
+    corners = grid.cell_to_world(np.array([-0.5, -0.5, h - 0.5, h - 0.5]),
+                                 np.array([-0.5, w - 0.5] * 2))  # fmt: skip
+    r, c = target.world_to_cell(transform.apply(corners))
+    th, tw = target.shape
+    rows = (int(np.clip(r.min() - 1, 0, th)), int(np.clip(r.max() + 2, 0, th)))
+    cols = (int(np.clip(c.min() - 1, 0, tw)), int(np.clip(c.max() + 2, 0, tw)))
+    return rows, cols
+
+
 def map_evidence(
     grid: OccupancyMap, transform: Similarity2D, target: OccupancyMap, clamp: float = LOG_ODDS_CLAMP
 ) -> np.ndarray:
@@ -43,17 +58,21 @@ def map_evidence(
     lo = grid.log_odds(clamp).astype(np.float64)
     known = grid.known
     th, tw = target.shape
-    # gather at target cell centres
-    rows, cols = np.mgrid[0:th, 0:tw]
+    # gather at the centres of the target cells under the grid's footprint only: with many
+    # maps on a large global grid, gathering at every target cell made fusion the whole cost
+    # of an incremental merge
+    (r0, r1), (c0, c1) = _footprint(grid, transform, target)
+    rows, cols = np.mgrid[r0:r1, c0:c1]
+    window = (rows * tw + cols).ravel()
     centres = target.cell_to_world(rows.ravel(), cols.ravel())
     r, c = grid.world_to_cell(transform.inverse().apply(centres))
     inside = grid.contains(r, c)
+    ok = np.zeros(len(window), bool)
+    ok[inside] = known[r[inside], c[inside]]
     out = np.zeros(th * tw)
     hit = np.zeros(th * tw, bool)
-    ok = np.zeros(th * tw, bool)
-    ok[inside] = known[r[inside], c[inside]]
-    out[ok] = lo[r[ok], c[ok]]
-    hit |= ok
+    out[window[ok]] = lo[r[ok], c[ok]]
+    hit[window[ok]] = True
     # scatter known grid cells (only matters when they are finer than the target's)
     if grid.resolution * transform.scale < target.resolution:
         gr, gc = np.nonzero(known)

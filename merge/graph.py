@@ -22,16 +22,19 @@ no ratio test). On our synthetic maps it gives more matches and inliers than the
 ``ratio`` or ``cross_check`` given overrides it.
 
 Robots joining late and leaving (the paper's section 3.1 incremental updates, "allows dynamic
-addition or removal of robots"): ``TopologyGraph`` keeps pair results cached by map version, so a
-merge every few seconds matches only the pairs in which a map changed.
+addition or removal of robots"): ``TopologyGraph`` keeps pair results in a ``PairCache``, so a
+merge every few seconds matches only the pairs in which a map changed. By default a pair is
+matched again whenever one of its maps changed at all; with a ``RematchRule`` (the central
+merger of a run, merge.pipeline.Merger) only when a map changed enough to matter, so the
+merger's CPU per period grows with the maps that changed, not with all pairs.
 """
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Callable, Hashable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
+import cv2
 import networkx as nx
 import numpy as np
 
@@ -39,6 +42,8 @@ from fleetslam.merge.feature import FeatureOptions, brute_force
 from fleetslam.merge.fusion import fuse_maps
 from fleetslam.merge.methods import options_of
 from fleetslam.merge.methods import pair_method as lookup_pair_method
+from fleetslam.merge.occupancy_image import map_version
+from fleetslam.merge.options import RematchRule
 from fleetslam.merge.result import MapPlacement, MergeResult, PairResult, Similarity2D
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.occupancy_map import OccupancyMap
@@ -53,14 +58,6 @@ def matching_options(pair_method, options: dict) -> dict:
     given = dict(options)
     base = given.pop("options", None)
     return {"options": brute_force(options_of(FeatureOptions, base, given, "feature"))}
-
-
-def map_version(grid: OccupancyMap) -> str:
-    """A digest of a map's content (cells, resolution, origin): equal digests, equal maps."""
-    h = hashlib.blake2b(digest_size=16)
-    h.update(np.ascontiguousarray(grid.probability).tobytes())
-    h.update(np.asarray([*grid.shape, grid.resolution, *grid.origin], float).tobytes())
-    return h.hexdigest()
 
 
 def is_edge(pair: PairResult, min_confidence: float) -> bool:
@@ -155,10 +152,209 @@ def place_maps(
 
 
 @dataclass
-class _Entry:
+class MapEntry:
+    """A map as a merge sees it: the grid, its version (equal versions, equal content) and the
+    file it came from (None in a run)."""
+
     grid: OccupancyMap
     version: Hashable
-    file: str | None
+    file: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class MapSnapshot:
+    """A map's cells as a pair result saw them: ``matrix`` int8 (-1 unknown, 0 known and no
+    wall, 1 wall: probability above the occupied threshold) and ``corner`` = (row, col) of its
+    top-left cell on the lattice of cells of ``resolution`` metres anchored at the map frame's
+    origin (rows down), or None when the grid is turned or off that lattice."""
+
+    matrix: np.ndarray
+    resolution: float
+    corner: tuple[int, int] | None
+    known: int
+    walls: int
+
+
+def snapshot(grid: OccupancyMap) -> MapSnapshot:
+    """The MapSnapshot of ``grid`` (a SLAM grid grows by whole cells: its corner moves on the
+    lattice, which lets two versions be compared cell by cell)."""
+    m = np.where(grid.known, np.where(grid.occupied, 1, 0), -1).astype(np.int8)
+    x0, y0, yaw = grid.origin
+    col, row = x0 / grid.resolution, -(y0 / grid.resolution + grid.shape[0])
+    on_lattice = yaw == 0.0 and abs(col - round(col)) < 1e-6 and abs(row - round(row)) < 1e-6
+    corner = (round(row), round(col)) if on_lattice else None
+    return MapSnapshot(m, grid.resolution, corner, int((m >= 0).sum()), int((m == 1).sum()))
+
+
+@dataclass(frozen=True)
+class MapChange:
+    """How a map changed between two snapshots: ``known`` and ``walls`` cells before,
+    ``new_known`` cells known now and unknown (or outside the grid) before, ``walls_lost``
+    walls before with no wall within one cell now. None where the two cannot be compared cell
+    by cell (``map_change``)."""
+
+    known: int
+    walls: int
+    new_known: int
+    walls_lost: int
+
+    @property
+    def growth(self) -> float:
+        """New known cells as a share of the known cells before."""
+        return self.new_known / max(self.known, 1)
+
+    @property
+    def wall_change(self) -> float:
+        """Lost walls as a share of the walls before."""
+        return self.walls_lost / max(self.walls, 1)
+
+
+def map_change(old: MapSnapshot, new: MapSnapshot) -> MapChange | None:
+    """The change from ``old`` to ``new`` (two versions of one map, its frame fixed), or None
+    when they are on different cell lattices (another resolution, a turned or shifted grid)."""
+    if old.corner is None or new.corner is None or new.resolution != old.resolution:
+        return None
+    (ro, co), (rn, cn) = old.corner, new.corner
+    r0, c0 = max(ro, rn), max(co, cn)
+    r1 = min(ro + old.matrix.shape[0], rn + new.matrix.shape[0])
+    c1 = min(co + old.matrix.shape[1], cn + new.matrix.shape[1])
+    if r1 <= r0 or c1 <= c0:
+        return MapChange(old.known, old.walls, new.known, old.walls)
+    a = old.matrix[r0 - ro : r1 - ro, c0 - co : c1 - co]
+    b = new.matrix[r0 - rn : r1 - rn, c0 - cn : c1 - cn]
+    both_known = int(((a >= 0) & (b >= 0)).sum())
+    # a wall cell flickers across the occupied threshold as evidence comes in (measured: up to
+    # 18 % of a car's walls between two merges); within one cell of a wall it is still there
+    near = cv2.dilate((new.matrix == 1).astype(np.uint8), np.ones((3, 3), np.uint8))
+    near = near[r0 - rn : r1 - rn, c0 - cn : c1 - cn]
+    walls_kept = int(((a == 1) & (near > 0)).sum())
+    return MapChange(old.known, old.walls, new.known - both_known, old.walls - walls_kept)
+
+
+REUSE, STALE, MATCH = "reuse", "stale", "match"
+
+
+def rematch_action(
+    rule: RematchRule, edge: bool, changes: Sequence[MapChange | None], settled: Sequence[bool]
+) -> str:
+    """What ``rule`` says of a cached pair result whose two maps changed by ``changes`` since
+    it was matched, ``settled`` telling whether each map went quiet since (it was changing
+    when the pair was matched and hardly changed since the previous merge): MATCH it again,
+    REUSE it, or STALE (no edge, and its maps grew: matched again unless its maps are linked
+    through edges anyway). See RematchRule."""
+    if any(c is None or c.wall_change >= rule.wall_change for c in changes):
+        return MATCH
+    grew = [c.growth if c.new_known >= rule.min_new_cells else 0.0 for c in changes]
+    if any(q and g >= rule.settle_growth for q, g in zip(settled, grew, strict=True)):
+        return MATCH  # the map settled after growing: matched once on its latest content
+    if edge:
+        return MATCH if max(grew) >= rule.refresh_growth else REUSE
+    return STALE if max(grew) >= rule.growth else REUSE
+
+
+@dataclass
+class _Cached:
+    result: PairResult
+    version_a: Hashable
+    version_b: Hashable
+    merge: int  # the merge it was matched in (PairCache.begin counts them)
+
+
+@dataclass
+class PairCache:
+    """Pair results of one pair method with one set of options, kept across merges by the
+    two maps' names (a before b), with the versions they were matched on. ``rule`` (a
+    merge.options.RematchRule): when a result is matched again after its maps changed; None:
+    whenever a version differs (a result is reused for unchanged maps only). Call ``begin``
+    with the maps of each merge before looking pairs up."""
+
+    rule: RematchRule | None = None
+    _pairs: dict = field(default_factory=dict)  # (name a, name b) -> _Cached
+    _snapshots: dict = field(default_factory=dict)  # (name, version) -> MapSnapshot
+    _previous: dict = field(default_factory=dict)  # name -> its version at the previous merge
+    _quiet: dict = field(default_factory=dict)  # name -> hardly changed since the previous merge
+    _busy: dict = field(default_factory=dict)  # name -> the last merge in which it was not quiet
+    _merges: int = 0
+    _changes: dict = field(default_factory=dict)  # (name, old, new version) -> MapChange | None
+
+    def begin(self, maps: dict[str, MapEntry]) -> None:
+        """A merge of ``maps`` (by name) starts: note which maps are quiet (new known cells
+        since the previous merge below ``rule.settle_growth``, walls in place)."""
+        self._merges += 1
+        if self.rule is None:
+            return
+        for name, entry in maps.items():
+            previous = self._previous.get(name)
+            change = None if previous is None else self._change(name, previous, entry)
+            self._quiet[name] = change is not None and (
+                change.growth < self.rule.settle_growth
+                and change.wall_change < self.rule.wall_change
+            )
+            if not self._quiet[name]:
+                self._busy[name] = self._merges
+            self._snapshot(name, entry)
+            self._previous[name] = entry.version
+
+    def _settled(self, name: str, matched_in: int) -> bool:
+        """Whether map ``name`` is quiet now and was still changing when (or after) a pair was
+        matched in merge ``matched_in``: that pair is matched once more on its latest content."""
+        return self._quiet.get(name, False) and self._busy.get(name, 0) >= matched_in
+
+    def lookup(
+        self, na: str, ea: MapEntry, nb: str, eb: MapEntry, min_confidence: float = 0.0
+    ) -> tuple[PairResult | None, str]:
+        """(cached result or None, REUSE, STALE or MATCH) for the pair (na, nb) at the maps'
+        current entries; an edge is a cached result passing ``is_edge(min_confidence)``."""
+        cached = self._pairs.get((na, nb))
+        if cached is None:
+            return None, MATCH
+        if (cached.version_a, cached.version_b) == (ea.version, eb.version):
+            return cached.result, REUSE
+        if self.rule is None:
+            return cached.result, MATCH
+        changes = [self._change(na, cached.version_a, ea), self._change(nb, cached.version_b, eb)]
+        settled = [self._settled(na, cached.merge), self._settled(nb, cached.merge)]
+        edge = is_edge(cached.result, min_confidence)
+        return cached.result, rematch_action(self.rule, edge, changes, settled)
+
+    def store(self, na: str, ea: MapEntry, nb: str, eb: MapEntry, result: PairResult) -> None:
+        """Keep ``result``, matched on the maps' current entries."""
+        self._pairs[(na, nb)] = _Cached(result, ea.version, eb.version, self._merges)
+        if self.rule is not None:
+            self._snapshot(na, ea)
+            self._snapshot(nb, eb)
+
+    def remove(self, name: str) -> None:
+        """Forget every result with map ``name``."""
+        self._pairs = {k: v for k, v in self._pairs.items() if name not in k}
+        for kept in (self._previous, self._quiet, self._busy):
+            kept.pop(name, None)
+        self.prune()
+
+    def prune(self) -> None:
+        """Drop the snapshots no cached result and no previous version refers to (call after
+        a merge: memory stays at a few snapshots per map)."""
+        keep = set(self._previous.items())
+        for (na, nb), c in self._pairs.items():
+            keep.update([(na, c.version_a), (nb, c.version_b)])
+        self._snapshots = {k: v for k, v in self._snapshots.items() if k in keep}
+        self._changes.clear()
+
+    def _snapshot(self, name: str, entry: MapEntry) -> MapSnapshot:
+        key = (name, entry.version)
+        if key not in self._snapshots:
+            self._snapshots[key] = snapshot(entry.grid)
+        return self._snapshots[key]
+
+    def _change(self, name: str, version: Hashable, entry: MapEntry) -> MapChange | None:
+        if version == entry.version:
+            return MapChange(0, 0, 0, 0)
+        key = (name, version, entry.version)  # a map takes part in many pairs: compare once
+        if key not in self._changes:
+            old = self._snapshots.get((name, version))
+            new = self._snapshot(name, entry)
+            self._changes[key] = None if old is None else map_change(old, new)
+        return self._changes[key]
 
 
 def default_fuse(maps: Sequence[OccupancyMap], transforms: Sequence[Similarity2D], resolution):
@@ -169,15 +365,18 @@ def default_fuse(maps: Sequence[OccupancyMap], transforms: Sequence[Similarity2D
 
 class TopologyGraph:
     """The matching topology graph of the maps currently known, kept across merges: pair results
-    are cached by the two maps' versions, so ``merge`` matches only pairs in which a map was
-    added or changed. One step method: ``merge()``.
+    are cached (``cache``) with the two maps' versions, so ``merge`` matches only pairs in which
+    a map was added or changed. One step method: ``merge()``.
 
     ``pair_method``: a registered pair method name (``merge.methods``) or a callable
     ``fn(a, b, name_a=..., name_b=..., rng=..., **pair_options) -> PairResult`` (the graph
     also sets the result's a and b to the names). ``reference``: the name of the map whose
     frame is the global frame (default: the earliest added map still present).
     ``fuse(maps, transforms, resolution)`` returns the global map (``fuse=None``: none).
-    ``rng`` seeds the pair methods, one child generator per new pair.
+    ``rng`` seeds the pair methods, one child generator per pair matched, in pair order.
+    ``cache``: the PairCache of the pair results (default: a new one that matches a pair again
+    whenever one of its maps changed); a PairCache with a RematchRule, shared by graphs of
+    successive merges, matches a pair again only when its maps changed enough to matter.
     """
 
     def __init__(
@@ -189,6 +388,7 @@ class TopologyGraph:
         fuse: Callable | None = default_fuse,
         resolution: float | None = None,
         rng: np.random.Generator | None = None,
+        cache: PairCache | None = None,
         **pair_options,
     ):
         self.match = (
@@ -201,9 +401,11 @@ class TopologyGraph:
         self.resolution = resolution
         self.rng = np.random.default_rng() if rng is None else rng
         self.pair_options = matching_options(pair_method, pair_options)
-        self._maps: dict[str, _Entry] = {}
-        self._pairs: dict[tuple, PairResult] = {}
+        self._maps: dict[str, MapEntry] = {}
+        self.cache = PairCache() if cache is None else cache
         self.matched_last = 0  # pair-method calls made by the last merge()
+        self.reused_last = 0  # pair results the last merge() took from the cache
+        self.matched_pairs: list[PairResult] = []  # the results the last merge() matched
 
     # --- maps come, change and go ------------------------------------------------------------
     @property
@@ -216,7 +418,7 @@ class TopologyGraph:
         later calls whether the map changed."""
         if name in self._maps:
             raise FleetslamError(f"map {name!r} is already in the graph; use update()")
-        self._maps[name] = _Entry(grid, map_version(grid) if version is None else version, file)
+        self._maps[name] = MapEntry(grid, map_version(grid) if version is None else version, file)
 
     def update(self, name: str, grid: OccupancyMap, version: Hashable | None = None, file=None):
         """A robot's map changed (or maybe not: an equal version keeps its cached pairs)."""
@@ -224,7 +426,7 @@ class TopologyGraph:
             raise FleetslamError(f"no map {name!r} in the graph; use add()")
         old = self._maps[name]
         version = map_version(grid) if version is None else version
-        self._maps[name] = _Entry(grid, version, old.file if file is None else file)
+        self._maps[name] = MapEntry(grid, version, old.file if file is None else file)
 
     def put(self, name: str, grid: OccupancyMap, version: Hashable | None = None, file=None):
         """Add or update."""
@@ -234,30 +436,53 @@ class TopologyGraph:
         """A robot leaves: its map and every pair result with it are dropped."""
         if self._maps.pop(name, None) is None:
             raise FleetslamError(f"no map {name!r} in the graph")
-        self._pairs = {k: v for k, v in self._pairs.items() if name not in (k[0], k[2])}
+        self.cache.remove(name)
 
     # --- the step ------------------------------------------------------------------------------
     def pairs(self) -> list[PairResult]:
         """The pair result of every pair of present maps (a added before b), matching only those
-        not cached for the maps' current versions."""
-        names, out, fresh = self.names, [], {}
-        self.matched_last = 0
-        for i, na in enumerate(names):
-            for nb in names[i + 1 :]:
-                ea, eb = self._maps[na], self._maps[nb]
-                key = (na, ea.version, nb, eb.version)
-                pair = self._pairs.get(key)
-                if pair is None:
-                    child = np.random.default_rng(self.rng.integers(0, 2**63 - 1))
-                    pair = self.match(
-                        ea.grid, eb.grid, name_a=na, name_b=nb, rng=child, **self.pair_options
-                    )
-                    pair = replace(pair, a=na, b=nb)
-                    self.matched_last += 1
-                fresh[key] = pair
-                out.append(pair)
-        self._pairs = fresh  # stale versions go
-        return out
+        the cache cannot answer. First the results the cache keeps are taken and their edges
+        link the maps; then the pairs to match again are matched, in pair order, and their
+        edges link maps too; last the STALE ones (no edge, their maps grew), in pair order,
+        except those whose maps are linked through edges already: placement along the spanning
+        tree does not need them, so their old results stand."""
+        names = self.names
+        order = [(na, nb) for i, na in enumerate(names) for nb in names[i + 1 :]]
+        out, todo = {}, []
+        self.cache.begin(self._maps)
+        linked = nx.utils.UnionFind(names)
+        for na, nb in order:
+            old, action = self.cache.lookup(
+                na, self._maps[na], nb, self._maps[nb], self.min_confidence
+            )
+            if action == REUSE:
+                out[na, nb] = old
+                if is_edge(old, self.min_confidence):
+                    linked.union(na, nb)
+            else:
+                todo.append((na, nb, old, action))
+        self.matched_last, self.reused_last, self.matched_pairs = 0, len(out), []
+        # the pairs that must be matched go first: their edges may link a STALE pair's maps
+        todo.sort(key=lambda t: t[3] == STALE)  # stable: pair order within each kind
+        for na, nb, old, action in todo:
+            if action == STALE and linked[na] == linked[nb]:
+                out[na, nb] = old
+                self.reused_last += 1
+                continue
+            ea, eb = self._maps[na], self._maps[nb]
+            child = np.random.default_rng(self.rng.integers(0, 2**63 - 1))
+            pair = self.match(
+                ea.grid, eb.grid, name_a=na, name_b=nb, rng=child, **self.pair_options
+            )
+            pair = replace(pair, a=na, b=nb)
+            self.matched_last += 1
+            self.matched_pairs.append(pair)
+            self.cache.store(na, ea, nb, eb, pair)
+            out[na, nb] = pair
+            if is_edge(pair, self.min_confidence):
+                linked.union(na, nb)
+        self.cache.prune()
+        return [out[k] for k in order]
 
     def merge(self) -> MergeResult:
         """Match what changed, build the graph, place the maps of the chosen component along the

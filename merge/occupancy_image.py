@@ -13,6 +13,7 @@ walls make features; the known mask is kept for verification and fusion.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import cv2
@@ -22,6 +23,17 @@ from fleetslam.slam.occupancy_map import OccupancyMap
 
 WALL, FREE = 0, 255
 UNKNOWN_MATRIX = -1
+
+
+def map_version(grid: OccupancyMap) -> str:
+    """A digest of a map's content (cells, resolution, origin, occupancy thresholds): equal
+    digests, equal maps. About 5 ms for a million cells; the caches of occupancy images and
+    features (merge.feature) and of pair results (merge.graph) key on it."""
+    h = hashlib.blake2b(digest_size=16)
+    h.update(np.ascontiguousarray(grid.probability).tobytes())
+    meta = [*grid.shape, grid.resolution, *grid.origin, grid.occupied_thresh, grid.free_thresh]
+    h.update(np.asarray(meta, float).tobytes())
+    return h.hexdigest()
 
 
 @dataclass

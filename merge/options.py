@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 
 from fleetslam.merge.methods import options_of, pair_method_kind
+from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.inputs import number
 from fleetslam.slam.registry import one_of
 
@@ -16,6 +17,55 @@ FUSIONS = ("bayes", "max")
 # The paper's edge rule c >= 1 assumes strict ratio-tested matches; our pair methods verify
 # every merge on the maps themselves, so accepted pairs are edges of the graph by default.
 GRAPH_MIN_CONFIDENCE = 0.0
+
+
+@dataclass(frozen=True)
+class RematchRule:
+    """When the central merger of a run matches a pair of maps again (merge.graph.PairCache),
+    measured between a map as it is now and as it was when the pair was last matched. A map's
+    frame never moves (a car's map frame is its start pose), so a pair result stays true while
+    its maps only grow; it is matched again when:
+
+    * ``wall_change``: this share of a map's walls (occupied cells) at the last match are no
+      longer walls, or the map was re-gridded (another resolution, an origin off the cell
+      lattice). Growth keeps walls where they were; a SLAM loop closure that re-rendered the
+      map from corrected poses moves them. Any pair, edge or not: its transform may be wrong
+      now.
+    * ``refresh_growth``: an edge (an accepted pair) when a map gained this share of new known
+      cells (relative to its known cells at the last match), and at least ``min_new_cells``:
+      more overlap, a better transform, or a rejection of a wrong one.
+    * ``growth``: a pair that is no edge when a map gained this share of new known cells, and at
+      least ``min_new_cells`` of them: the new part may overlap the other map. In the matching
+      graph such a pair is not matched again while its two maps are connected through accepted
+      edges anyway (placement does not need it).
+    * ``settle_growth``: any pair, once, when a map that was still changing when the pair was
+      matched has gone quiet (it gained less than this share since the previous merge) and
+      gained at least this share since the match: the thresholds above let a result lag its
+      maps by up to a quarter; when the maps stop changing, the result is caught up, so a run
+      ends with pairs matched on the maps' final content, as merging from scratch would.
+
+    The defaults, from office_3qcars and warehouse_6qcars: between two merges (10-15 s) a car's
+    known cells grow by 0-46 %, and 0-6 % of its walls move by more than a cell (cells
+    flickering at the occupied threshold; 2-8 % summed over a run, loop closures included),
+    so 20 % lost walls is a real re-render. A quarter more known cells finds new overlaps as
+    early as matching every period does (half waited a merge longer for a car in
+    warehouse_6qcars). Edges are refreshed as often: kept until the maps doubled, an edge
+    matched early on small maps stayed 0.34 m off in office_3qcars (seed 8). Without the
+    catch-up, office_3qcars (100 s) ended with qcar2 0.21 m off (a pair matched on a map 24 %
+    smaller than its final one) where merging from scratch ended 0.01-0.07 m off."""
+
+    growth: float = 0.25
+    min_new_cells: int = 200
+    refresh_growth: float = 0.25
+    settle_growth: float = 0.02
+    wall_change: float = 0.2
+
+    def __post_init__(self):
+        for name in ("growth", "refresh_growth", "settle_growth", "wall_change"):
+            object.__setattr__(self, name, number(getattr(self, name), name, 0))
+        object.__setattr__(
+            self, "min_new_cells", int(number(self.min_new_cells, "min_new_cells", 0))
+        )
 
 
 @dataclass(frozen=True)
@@ -29,7 +79,9 @@ class MergeOptions:
     maximum spanning tree of the matching topology graph, merge.graph) or "auto" (the graph
     for three maps or more); ``min_confidence``: the graph's edge rule c >= it. ``fusion``:
     "bayes" (log-odds) or "max" (compositing); ``resolution``: metres per cell of the global
-    map (None: the finest merged map's)."""
+    map (None: the finest merged map's). ``rematch``: when a merger kept across merges
+    (merge.pipeline.Merger) matches a pair again (``RematchRule``; None: whenever a map
+    changed at all); a one-shot merge matches every pair it needs once."""
 
     method: str = "feature"
     pair: object | None = None
@@ -37,6 +89,7 @@ class MergeOptions:
     fusion: str = "bayes"
     resolution: float | None = None
     min_confidence: float = GRAPH_MIN_CONFIDENCE
+    rematch: RematchRule | None = RematchRule()
 
     def __post_init__(self):
         kind = pair_method_kind(self.method)
@@ -49,6 +102,8 @@ class MergeOptions:
             object.__setattr__(self, "resolution", res)
         confidence = number(self.min_confidence, "min_confidence", 0)
         object.__setattr__(self, "min_confidence", confidence)
+        if self.rematch is not None and not isinstance(self.rematch, RematchRule):
+            raise FleetslamError("rematch is a merge.options.RematchRule or None")
 
     @classmethod
     def of(cls, options: MergeOptions | None = None, **given) -> MergeOptions:

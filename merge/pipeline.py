@@ -11,7 +11,14 @@ from pathlib import Path
 import numpy as np
 
 from fleetslam.merge.fusion import fuse_maps, global_frame
-from fleetslam.merge.graph import matching_options
+from fleetslam.merge.graph import (
+    REUSE,
+    MapEntry,
+    PairCache,
+    TopologyGraph,
+    map_version,
+    matching_options,
+)
 from fleetslam.merge.methods import pair_method
 from fleetslam.merge.options import MergeOptions
 from fleetslam.merge.result import MapPlacement, MergeResult, PairResult, Similarity2D
@@ -98,6 +105,123 @@ def refuse_small_maps(fn: Callable, method: str) -> Callable:
     return match
 
 
+class Merger:
+    """``merge_maps`` as one step method, ``merge()``, whose caches live as long as the object:
+    the central merger of a run keeps one for the whole run (scenarios.merging), so a merge
+    every few seconds matches only the pairs whose maps changed enough to matter
+    (``options.rematch``, merge.options.RematchRule) and an unchanged merge returns at once.
+
+    Both topologies go through it, each with its own PairCache (the graph matches with the
+    method's graph options, brute force for "feature", the star with its own): the matching
+    graph keeps every pair's result; the star's greedy placement asks the cache before each
+    pair it tries, so a placed map whose edge to the reference still holds is placed again
+    without a match. The fused global map is kept too, keyed by the merged maps' versions and
+    transforms: when none of them changed it is not fused again.
+
+    Deterministic: what is matched again depends only on the maps' contents, and each merge
+    draws from its own ``rng``. A fresh Merger's first merge matches exactly what
+    ``merge_maps`` always did (caches empty); ``merge_maps`` is that one-shot merge.
+
+    Counters over all merges: ``pairs_matched`` (pair-method calls), ``pairs_reused`` (pair
+    results taken from the caches instead), ``pair_seconds`` (the matched pairs' own
+    seconds)."""
+
+    def __init__(self, options: MergeOptions | None = None):
+        self.options = MergeOptions() if options is None else options
+        self.match = refuse_small_maps(pair_method(self.options.method), self.options.method)
+        self.pair = self.options.pair_keywords()
+        self.graph_cache = PairCache(self.options.rematch)
+        self.star_cache = PairCache(self.options.rematch)
+        self._fused: tuple | None = None  # (key, global map) of the latest fusion
+        self.pairs_matched = self.pairs_reused = 0
+        self.pair_seconds = 0.0
+
+    def merge(
+        self,
+        maps: Sequence[OccupancyMap],
+        names: Sequence[str],
+        rng: np.random.Generator | None = None,
+        files: Sequence[str | None] | None = None,
+    ) -> MergeResult:
+        """Merge ``maps`` (each in its own metric frame) into the frame of the first one, as
+        ``merge_maps`` says; ``rng`` seeds the pair methods of this merge."""
+        if len(maps) == 0:
+            raise FleetslamError("give at least one map to merge")
+        if len(names) != len(maps) or len(set(names)) != len(names):
+            raise FleetslamError("give every map one distinct name")
+        o = self.options
+        if o.resolution is not None:
+            check_global_size(maps[0], o.resolution)
+        rng = np.random.default_rng() if rng is None else rng
+        files = list(files) if files is not None else [None] * len(maps)
+        entries = [MapEntry(m, map_version(m), f) for m, f in zip(maps, files, strict=True)]
+        if o.topology == "graph" or (o.topology == "auto" and len(maps) >= 3):
+            result = self._graph(entries, list(names), rng)
+        else:
+            result = self._star(entries, list(names), rng)
+        result.global_map = self._fuse(result, dict(zip(names, entries, strict=True)))
+        return result
+
+    def _graph(self, entries: list[MapEntry], names: list[str], rng) -> MergeResult:
+        # the graph is given the guarded callable, so the method's own matching options
+        # (brute force for "feature") are applied here, by name
+        graph = TopologyGraph(
+            self.match,
+            self.options.min_confidence,
+            reference=names[0],
+            fuse=None,
+            rng=rng,
+            cache=self.graph_cache,
+            **matching_options(self.options.method, self.pair),
+        )
+        for n, e in zip(names, entries, strict=True):
+            graph.add(n, e.grid, e.version, e.file)
+        result = graph.merge()
+        self.pairs_matched += graph.matched_last
+        self.pairs_reused += graph.reused_last
+        self.pair_seconds += sum(p.seconds for p in graph.matched_pairs)
+        return result
+
+    def _star(self, entries: list[MapEntry], names: list[str], rng) -> MergeResult:
+        def match(i: int, j: int) -> PairResult:
+            old, action = self.star_cache.lookup(names[i], entries[i], names[j], entries[j])
+            if action == REUSE:
+                self.pairs_reused += 1
+                return old
+            # STALE too: j is unplaced when tried, so nothing links it yet
+            a, b = entries[i].grid, entries[j].grid
+            pair = self.match(a, b, name_a=names[i], name_b=names[j], rng=rng, **self.pair)
+            self.star_cache.store(names[i], entries[i], names[j], entries[j], pair)
+            self.pairs_matched += 1
+            self.pair_seconds += pair.seconds
+            return pair
+
+        self.star_cache.begin(dict(zip(names, entries, strict=True)))
+        placed, pairs, reasons = place_maps([e.grid for e in entries], names, match)
+        self.star_cache.prune()
+        placements = [
+            MapPlacement(n, e.file, k in placed, placed.get(k), reasons.get(k))
+            for k, (n, e) in enumerate(zip(names, entries, strict=True))
+        ]
+        return MergeResult(names[0], placements, pairs, None)
+
+    def _fuse(self, result: MergeResult, entries: dict[str, MapEntry]) -> OccupancyMap:
+        """The global map of ``result``'s merged maps, fused again only when a merged map's
+        version or transform changed."""
+        o = self.options
+        merged = [m for m in result.maps if m.merged]
+        key = (
+            tuple((m.name, entries[m.name].version, m.transform) for m in merged),
+            o.resolution,
+            o.fusion,
+        )
+        if self._fused is None or self._fused[0] != key:
+            grids = [entries[m.name].grid for m in merged]
+            fused = checked_fuse(grids, [m.transform for m in merged], o.resolution, o.fusion)
+            self._fused = (key, fused)
+        return self._fused[1]
+
+
 def merge_maps(
     maps: Sequence[OccupancyMap],
     names: Sequence[str],
@@ -113,50 +237,13 @@ def merge_maps(
     matched and maps are placed along the maximum spanning tree of the matching topology graph
     (merge.graph), an edge when c = inliers / (8 + 0.3 matches) >= ``min_confidence``.
     Accepted maps are fused (log-odds, order independent; fusion "max" composites) into a
-    global grid. Transforms are metric, map frame -> global frame."""
+    global grid. Transforms are metric, map frame -> global frame. One-shot: every pair needed
+    is matched (a ``Merger`` kept across merges reuses what did not change)."""
     if len(maps) == 0:
         raise FleetslamError("give at least one map to merge")
     if len(names) != len(maps) or len(set(names)) != len(names):
         raise FleetslamError("give every map one distinct name")
-    options = MergeOptions.of(options, **given)
-    resolution, fusion = options.resolution, options.fusion
-    if resolution is not None:
-        check_global_size(maps[0], resolution)
-    rng = np.random.default_rng() if rng is None else rng
-    files = list(files) if files is not None else [None] * len(maps)
-    fn = refuse_small_maps(pair_method(options.method), options.method)
-    pair = options.pair_keywords()
-
-    def match(i: int, j: int) -> PairResult:
-        return fn(maps[i], maps[j], name_a=names[i], name_b=names[j], rng=rng, **pair)
-
-    if options.topology == "graph" or (options.topology == "auto" and len(maps) >= 3):
-        from fleetslam.merge.graph import merge_by_graph
-
-        def fuse(ms, ts, res):
-            return checked_fuse(ms, ts, res, fusion)
-
-        # the graph is given the guarded callable, so the method's own matching options
-        # (brute force for "feature") are applied here, by name
-        return merge_by_graph(
-            maps,
-            names,
-            pair_method=fn,
-            min_confidence=options.min_confidence,
-            files=files,
-            rng=rng,
-            resolution=resolution,
-            fuse=fuse,
-            **matching_options(options.method, pair),
-        )
-    placed, pairs, reasons = place_maps(maps, names, match)
-    placements = [
-        MapPlacement(names[k], files[k], k in placed, placed.get(k), reasons.get(k))
-        for k in range(len(maps))
-    ]
-    idx = sorted(placed)
-    global_map = checked_fuse([maps[k] for k in idx], [placed[k] for k in idx], resolution, fusion)
-    return MergeResult(names[0], placements, pairs, global_map)
+    return Merger(MergeOptions.of(options, **given)).merge(maps, names, rng, files)
 
 
 def map_names(paths: Sequence[str | Path]) -> list[str]:

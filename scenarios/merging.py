@@ -7,18 +7,30 @@ SLAM (two cores work at once). The maps sent at time t are merged while the run 
 result is taken at t + every, a fixed latency of one period, so runs stay deterministic.
 
 The global frame is the reference car's map frame (the first car with a map).
+
+Incremental (issue 13): the merger's process keeps one ``merge.pipeline.Merger`` for the whole
+run (``RunMerger``, made when the process starts), so its caches of pair results, occupancy
+images, features and the fused global map outlive one merge: a pair is matched again only when
+one of its maps changed enough to matter (``merge.options.RematchRule``), whichever the
+topology. Still deterministic: the merges run one after another in one process, what is
+reused depends only on the maps' contents, and each merge draws from its own seed.
+``merge: {incremental: false}`` merges from scratch every time, as before (the benchmark's
+"before").
 """
 
 from __future__ import annotations
 
 import signal
+import time
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from multiprocessing.pool import AsyncResult, Pool
 
 import numpy as np
 
-from fleetslam.merge.pipeline import merge_maps
+from fleetslam.merge.feature import FEATURE_CACHE
+from fleetslam.merge.options import MergeOptions
+from fleetslam.merge.pipeline import Merger
 from fleetslam.merge.relocalization import relocalize
 from fleetslam.merge.result import MergeResult
 from fleetslam.scenarios.robot import RobotRun
@@ -27,10 +39,64 @@ from fleetslam.slam.occupancy_map import OccupancyMap
 
 
 def merge_options(spec: MergeSpec) -> dict:
-    """The merge_maps keyword arguments of the scenario's merge entry: one ``options``, the
-    typed ``merge.options.MergeOptions`` (pair method, its options, topology, resolution)
-    checked when the scenario loaded."""
-    return dict(options=spec.merge_options())
+    """The MergeStage options of the scenario's merge entry: ``options``, the typed
+    ``merge.options.MergeOptions`` (pair method, its options, topology, resolution) checked
+    when the scenario loaded, and ``incremental`` (keep the merger's caches across merges)."""
+    return dict(options=spec.merge_options(), incremental=spec.incremental)
+
+
+@dataclass
+class MergeReport:
+    """One merge as the merger's process reports it: the result, the CPU seconds the process
+    spent on it (``time.process_time``), the pair-method calls made, the pair results reused
+    and the seconds of the matched pairs."""
+
+    result: MergeResult
+    cpu_seconds: float
+    pairs_matched: int
+    pairs_reused: int
+    pair_seconds: float
+
+
+class RunMerger:
+    """The merger process's side of a MergeStage: one ``Merger`` kept for the whole run
+    (``incremental``), or a fresh one for every merge with the feature cache off (every pair
+    matched again and every occupancy image extracted again, as before issue 13)."""
+
+    def __init__(self, options: MergeOptions, incremental: bool = True):
+        self.options, self.incremental = options, incremental
+        self.merger = Merger(options)  # replaced by a fresh one each merge unless incremental
+
+    def merge(self, grids: list[OccupancyMap], names: list[str], seed: list[int]) -> MergeReport:
+        """Merge the cars' maps with a generator seeded by ``seed``."""
+        t0 = time.process_time()
+        rng = np.random.default_rng(seed)
+        m = self.merger if self.incremental else Merger(self.options)
+        before = (m.pairs_matched, m.pairs_reused, m.pair_seconds)
+        if self.incremental:
+            result = m.merge(grids, names, rng=rng)
+        else:
+            with FEATURE_CACHE.disabled():  # as before issue 13: every image extracted afresh
+                result = m.merge(grids, names, rng=rng)
+        return MergeReport(
+            result,
+            time.process_time() - t0,
+            m.pairs_matched - before[0],
+            m.pairs_reused - before[1],
+            m.pair_seconds - before[2],
+        )
+
+
+# The merger process's RunMerger, made by its pool's initializer: the process is the merger, and
+# its state must outlive one apply_async call. Never set in the process that runs the scenario.
+_RUN_MERGER: RunMerger | None = None
+
+
+def _start_merger(options: MergeOptions, incremental: bool) -> None:
+    """The initializer of the merger's process."""
+    global _RUN_MERGER
+    _ignore_interrupts()
+    _RUN_MERGER = RunMerger(options, incremental)
 
 
 def _ignore_interrupts() -> None:
@@ -40,9 +106,10 @@ def _ignore_interrupts() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def merge_job(grids: list[OccupancyMap], names: list[str], seed: list[int], options: dict):
-    """One merge in the merger's process: a pure function of its inputs."""
-    return merge_maps(grids, names, rng=np.random.default_rng(seed), **options)
+def merge_job(grids: list[OccupancyMap], names: list[str], seed: list[int]) -> MergeReport:
+    """One merge in the merger's process: a function of its inputs and of the maps merged
+    before in this run (what the process's caches hold)."""
+    return _RUN_MERGER.merge(grids, names, seed)
 
 
 @dataclass
@@ -50,7 +117,7 @@ class MergeStage:
     """Merges the maps the cars sent, in its own process, and keeps the latest result.
     ``submit`` starts a merge; ``collect`` takes the one started before."""
 
-    options: dict
+    options: dict  # merge_options(): the MergeOptions and incremental
     seed: int
     result: MergeResult | None = None
     reference: RobotRun | None = None
@@ -58,7 +125,10 @@ class MergeStage:
     relocalizations: dict = field(default_factory=dict)
     merges: int = 0
     submitted: int = 0
-    seconds: float = 0.0
+    seconds: float = 0.0  # seconds of the pairs matched, summed over the merges
+    cpu_seconds: float = 0.0  # CPU seconds of the merger's process in the merges
+    pairs_matched: int = 0
+    pairs_reused: int = 0
     pending: tuple[list, AsyncResult] | None = None
     pool: Pool | None = None
 
@@ -67,7 +137,8 @@ class MergeStage:
         the progress bar start threads): the process is forked, which, unlike spawn and
         forkserver, does not re-import the user's main script."""
         if self.pool is None:
-            self.pool = get_context("fork").Pool(1, initializer=_ignore_interrupts)
+            args = (self.options["options"], self.options.get("incremental", True))
+            self.pool = get_context("fork").Pool(1, initializer=_start_merger, initargs=args)
 
     def submit(self, maps: list[tuple[RobotRun, OccupancyMap]]) -> None:
         """Start merging the maps the cars have sent (each at its own resolution); nothing
@@ -78,7 +149,7 @@ class MergeStage:
         grids, names = [g for _, g in maps], [r.name for r, _ in maps]
         seed = [self.seed, self.submitted]  # one stream per merge, whatever the timing
         self.submitted += 1
-        job = self.pool.apply_async(merge_job, (grids, names, seed, self.options))
+        job = self.pool.apply_async(merge_job, (grids, names, seed))
         self.pending = (maps, job)
 
     def collect(self) -> MergeResult | None:
@@ -89,12 +160,16 @@ class MergeStage:
         while not job.ready():  # short waits keep Ctrl-C working while other threads run
             job.wait(0.1)
         self.pending = None
-        result = job.get()
+        report = job.get()
+        result = report.result
         # the graph may fuse in another car's frame when a larger component leaves maps[0] out
         reference = next(robot for robot, _ in maps if robot.name == result.reference)
         self.result, self.reference, self.merges = result, reference, self.merges + 1
         self.inputs = {robot.name: grid for robot, grid in maps}
-        self.seconds += sum(p.seconds for p in result.pairs)
+        self.seconds += report.pair_seconds
+        self.cpu_seconds += report.cpu_seconds
+        self.pairs_matched += report.pairs_matched
+        self.pairs_reused += report.pairs_reused
         return result
 
     def close(self) -> None:
@@ -136,9 +211,18 @@ class MergeStage:
         return next((m for m in self.result.maps if m.name == name), None)
 
     def metrics(self, method: str) -> dict:
-        """What the merger itself knows for the ``merge`` entry of metrics.json."""
+        """What the merger itself knows for the ``merge`` entry of metrics.json: besides the
+        placements, ``pairs_matched`` (pair-method calls over the run), ``pairs_reused`` (pair
+        results taken from the merger's caches), ``merge_cpu_seconds`` (CPU seconds of the
+        merger's process in its merges) and ``merge_seconds`` (the matched pairs' seconds)."""
+        work = {
+            "incremental": bool(self.options.get("incremental", True)),
+            "pairs_matched": self.pairs_matched,
+            "pairs_reused": self.pairs_reused,
+            "merge_cpu_seconds": self.cpu_seconds,
+        }
         if self.result is None:
-            return {"method": method, "merges": 0, "merged": [], "unmerged": []}
+            return {"method": method, "merges": 0, "merged": [], "unmerged": [], **work}
         return {
             "method": method,
             "merges": self.merges,
@@ -147,4 +231,5 @@ class MergeStage:
             "unmerged": [m.name for m in self.result.maps if not m.merged],
             "global_map_shape": list(self.result.global_map.shape),
             "merge_seconds": self.seconds,
+            **work,
         }

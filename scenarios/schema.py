@@ -222,6 +222,7 @@ class MergeSpec(Strict):
     model: str | None = None
     options: dict[str, Any] = Field(default_factory=dict)
     resolution: float | None = Field(None, ge=0.005, le=5.0)  # m/cell of the global map
+    incremental: bool = True  # keep the merger's caches across merges (false: merge from scratch)
 
     @model_validator(mode="before")
     @classmethod
