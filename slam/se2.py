@@ -45,9 +45,16 @@ def relative(a, b) -> np.ndarray:
 
 def transform_points(pose, points) -> np.ndarray:
     """Points (N, 2) in the pose's frame, returned (N, 2) in its parent frame (metres)."""
-    pose = np.asarray(pose, float)
+    x, y, theta = np.asarray(pose, float)
     pts = np.asarray(points, float)
-    return pts @ rotation(pose[2]).T + pose[:2]
+    c, s = np.cos(theta), np.sin(theta)
+    # element-wise, not pts @ R.T: numpy hands even an (N, 2) x (2, 2) product to a threaded
+    # BLAS, whose threads fight the SLAM workers and the merger for the cores (0.03 ms alone,
+    # 0.85 ms in a loaded run)
+    out = np.empty(pts.shape)
+    out[..., 0] = c * pts[..., 0] - s * pts[..., 1] + x
+    out[..., 1] = s * pts[..., 0] + c * pts[..., 1] + y
+    return out
 
 
 def to_matrix(pose) -> np.ndarray:
