@@ -1,24 +1,36 @@
-"""Grid SLAM benchmark: speed and accuracy in simulation, the Intel relations error, real maps.
+"""Grid SLAM benchmark: speed beside accuracy, before and after the incremental back end (issue 13).
 
-    .venv/bin/python benchmarks/bench_slam.py [--out DIR] [--quick] [--skip-maps]
+    .venv/bin/python benchmarks/bench_slam.py [--out DIR] [--quick] [--skip-sim] [--skip-maps]
+        [--skip-intel] [--seeds N] [--repeats N]
 
-Prints three tables:
-1. simulation (office, loop; r = 20, T = 2.5, 800 beams, default noise; two seeds): median
-   wall and CPU ms per used scan (front end + back end, amortised), ATE RMSE (m) against
-   ground truth in the robot's map frame (and after the best SE2 alignment, which removes the
-   heading error frozen in before the first loop closure), loop closures, map IoU (occupied
-   cells, +-1 cell);
-   the front end alone beside it;
-2. the Intel Research Lab log with raw odometry (every scan used) scored by the relations
-   metric against GMapping and Cartographer;
-3. maps of ACES, Freiburg 079, CSAIL and exp2.dat, written as PGM (map_server) and PNG to
-   DIR/maps (default DIR: /tmp/fleetslam-bench/slam, outside the repo).
-Timings are medians on a shared machine: compare rows of one run, not across runs.
+Every table has one row per back-end configuration, run interleaved in this one process:
+``before`` (the batch Levenberg-Marquardt solver and the loop detection before issue 13,
+``slam.backend.LEGACY_OPTIONS``), ``after`` (the defaults: iSAM2 and the budgeted, ranked
+candidate search with cached submaps) and ``none`` (the front end alone). CPU ms per scan is
+process CPU time (``time.process_time``) per used scan, front end + back end, closures
+amortised, measured from the second scan fed to the last; with ``--repeats`` > 1 the
+configurations alternate and the median is printed.
+
+1. Simulation (office, loop; r = 20, T = 2.5, 800 beams, default noise; seeds 0 and 1, or
+   ``--seeds``: single drives differ by more than the configurations do): CPU ms per scan
+   (including the final re-render of the map), ATE RMSE (m) against ground truth in the robot's
+   map frame and after the best SE2 alignment, loop closures, map IoU (occupied cells, +-1 cell).
+2. The Intel Research Lab log with raw odometry (910 scans, every scan used, r = 20): CPU ms
+   per scan beside the relations error (Kuemmerle et al. 2009, mean +- std over the relations
+   whose two stamps are in the log), loop closures, wide-window matches tried; GMapping and
+   Cartographer for reference.
+3. ACES, Freiburg 079 (GMapping-corrected logs, no usable relations; SOURCES.md) and exp2.dat:
+   CPU ms per scan, closures, and for the corrected logs the deviation (m, RMSE after SE2
+   alignment) of the trajectory from the log's own poses, which a wrong closure inflates; maps
+   written as PGM (map_server) and PNG to DIR/maps (default DIR /tmp/fleetslam-bench/slam).
+   CSAIL is left out: its 406 scans share 2 stamps, and replay_log needs a finite T.
+Timings are on a shared machine: compare rows of one run, not runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 from pathlib import Path
 
@@ -26,17 +38,22 @@ import cv2
 import numpy as np
 
 from fleetslam.slam import se2
-from fleetslam.slam.backend import make_backend
+from fleetslam.slam.backend import LEGACY_OPTIONS
 from fleetslam.slam.evaluation import ate_rmse, map_iou
 from fleetslam.slam.grid_slam import make_grid_slam
+from fleetslam.slam.logs import read_log
 from fleetslam.slam.replay import replay_log
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+INTEL = DATA / "carmen" / "intel-raw-odometry.log"
+INTEL_RELATIONS = DATA / "relations" / "intel.relations"
 GMAPPING = "0.036 +- 0.027 m / 0.42 +- 0.46 deg (90-relation subset, SOURCES.md)"
 CARTOGRAPHER = "0.0229 +- 0.0239 m / 0.453 +- 1.335 deg (full log, Hess et al. 2016)"
+# back-end configuration -> the ``backend`` argument of make_grid_slam / replay_log
+CONFIGS = {"before": dict(LEGACY_OPTIONS), "after": "graph", "none": "none"}
 
 
-def simulate(plan: str, seed: int, duration: float, backend: bool, r: float = 20, T: float = 2.5):
+def simulate(plan: str, seed: int, duration: float, config: str, r: float = 20, T: float = 2.5):
     """Drive one QCar round ``plan`` and run GridSlam on its scans; returns a result row."""
     from fleetslam.sim.drivers import PurePursuit
     from fleetslam.sim.floorplans import ROUTES, START_POSES, floorplan_walls, rotate_route
@@ -48,21 +65,20 @@ def simulate(plan: str, seed: int, duration: float, backend: bool, r: float = 20
     start = np.array(START_POSES[plan][0])
     route = rotate_route(ROUTES[plan], start)
     sim.add_car("car", start, QCarParams(), LidarParams(), PurePursuit(route, 0.8, loop=True))
-    slam = make_grid_slam(r, T, backend=make_backend() if backend else None)
-    wall, cpu, truth = [], [], {}
+    slam = make_grid_slam(r, T, backend=CONFIGS[config])
+    cpu, truth = 0.0, {}
     while sim.t < duration:
         for f in sim.step():
-            w0, c0 = time.perf_counter(), time.thread_time()
+            c0 = time.process_time()
             used = slam.add_scan(
                 f.scan.stamp, f.scan.ranges.astype(float), f.scan.angles(), f.odom_pose
             )
             if used:
-                wall.append(time.perf_counter() - w0)
-                cpu.append(time.thread_time() - c0)
+                cpu += time.process_time() - c0
                 truth[f.scan.stamp] = se2.relative(start, f.true_pose)  # map frame = odom frame
-    w0, c0 = time.perf_counter(), time.thread_time()
+    c0 = time.process_time()
     grid = slam.map()  # a pending re-render after the last closure belongs to the cost
-    render_wall, render_cpu = time.perf_counter() - w0, time.thread_time() - c0
+    cpu += time.process_time() - c0
     stamps, est = slam.trajectory()
     gt = np.array([truth[t] for t in stamps])
     occ, origin = sim.ground_truth(1.0 / r)
@@ -71,18 +87,58 @@ def simulate(plan: str, seed: int, duration: float, backend: bool, r: float = 20
     return {
         "plan": plan,
         "seed": seed,
-        "back end": "graph" if backend else "none",
+        "config": config,
         "Ns": n,
-        "map": f"{grid.shape[0]}x{grid.shape[1]}",
-        "wall ms": 1e3 * (np.median(wall) + render_wall / n),
-        "cpu ms": 1e3 * (np.median(cpu) + render_cpu / n),
-        "mean cpu ms": 1e3 * (np.sum(cpu) + render_cpu) / n,
+        "cpu ms/scan": 1e3 * cpu / n,
         "ATE m": ate_rmse(est, gt),
         "ATE SE2-aligned m": ate_rmse(est, gt, align=True),
         "max err m": float(np.hypot(*(est - gt)[:, :2].T).max()),
         "loops": len(slam.loop_closures),
         "IoU": iou,
     }
+
+
+def replay(path: Path, config: str, T: float, relations=None, out_dir=None):
+    """Replay a log in ``config``; returns (ReplayResult, CPU ms per used scan)."""
+    marks = {}
+
+    def progress(done: int, total: int) -> None:
+        if done in (1, total):  # from the second scan on: reading the log is not SLAM
+            marks[done == total] = time.process_time()
+
+    res = replay_log(
+        path, r=20, T=T, relations=relations, out_dir=out_dir, backend=CONFIGS[config],
+        progress=progress,
+    )  # fmt: skip
+    cpu = marks[True] - marks[False]
+    return res, 1e3 * cpu / max(res.slam.scans_used - 1, 1)
+
+
+_LOGS: dict[Path, list] = {}
+
+
+def read_scans(path: Path) -> list:
+    """The log's scans (read once per run)."""
+    if path not in _LOGS:
+        _LOGS[path] = read_log(path).scans
+    return _LOGS[path]
+
+
+def warm_up() -> None:
+    """Load every compiled kernel (numba's cache) before anything is timed: a short Intel
+    replay in each configuration, long enough for loop closures."""
+    if INTEL.is_file():
+        for config in ("before", "after"):
+            replay_log(INTEL, r=20, T=1000, backend=CONFIGS[config], max_scans=250)
+
+
+def interleaved(run, configs: list[str], repeats: int) -> dict[str, list]:
+    """``run(config)`` for every configuration, alternating, ``repeats`` times."""
+    out: dict[str, list] = {c: [] for c in configs}
+    for _ in range(repeats):
+        for c in configs:
+            out[c].append(run(c))
+    return out
 
 
 def print_table(rows: list[dict], title: str) -> None:
@@ -101,65 +157,103 @@ def write_png(pgm: Path) -> Path:
     return png
 
 
+def median_row(rows: list[dict], key: str) -> dict:
+    """The first run's row with ``key`` replaced by its median over the runs."""
+    row = dict(rows[0])
+    row[key] = statistics.median(r[key] for r in rows)
+    return row
+
+
+def intel_table(args) -> None:
+    def run(config):
+        res, ms = replay(INTEL, config, 1000, INTEL_RELATIONS, args.out / f"intel-{config}")
+        write_png(Path(res.paths["map"]).with_suffix(".pgm"))
+        s, b = res.relations, res.slam.backend
+        return {
+            "config": config,
+            "solver": b.settings["graph"].solver if b else "-",
+            "Ns": res.metrics["scans_used"],
+            "relations": s.used,
+            "trans m": f"{s.trans_mean:.4f} +- {s.trans_std:.4f}",
+            "rot deg": f"{s.rot_mean_deg:.3f} +- {s.rot_std_deg:.3f}",
+            "cpu ms/scan": ms,
+            "loops": res.metrics["loop_closures"],
+            "matches tried": b.stats.attempts if b else 0,
+            "optimisations": b.stats.optimisations if b else 0,
+        }
+
+    runs = interleaved(run, ["before", "after", "none"], args.repeats)
+    rows = [median_row(r, "cpu ms/scan") for r in runs.values()]
+    print_table(rows, "Intel (raw odometry, every scan, r = 20) vs relations/intel.relations")
+    print(f"  GMapping:     {GMAPPING}\n  Cartographer: {CARTOGRAPHER}")
+
+
+def deviation(res, path: Path) -> float:
+    """RMSE (m, after SE2 alignment) of the trajectory from the log's own poses."""
+    odom = {rec.stamp_text: rec.odom for rec in read_scans(path)}
+    _, est = res.slam.trajectory()
+    ref = np.array([odom[t] for t in res.stamp_texts])
+    return ate_rmse(est, ref, align=True)
+
+
+def maps_table(args) -> None:
+    logs = {
+        "aces": ("carmen/aces-corrected.log.gz", 2.5, True),
+        "fr079": ("carmen/freiburg-079-corrected.log.gz", 2.5, True),
+        "exp2": ("other/exp2.dat", 1000.0, False),  # 10 Hz with jitter: use every scan
+    }
+    rows = []
+    for name, (rel, T, corrected) in logs.items():
+        path = DATA / rel
+        if not path.is_file():
+            continue
+
+        def run(config, path=path, T=T, name=name, corrected=corrected):
+            res, ms = replay(path, config, T, out_dir=args.out / "maps" / f"{name}-{config}")
+            m = res.metrics
+            png = write_png(Path(res.paths["map"]).with_suffix(".pgm"))
+            return {
+                "log": name, "config": config, "T": T, "Ns": m["scans_used"],
+                "keys": m["key_scans"], "cpu ms/scan": ms, "loops": m["loop_closures"],
+                "dev m": deviation(res, path) if corrected else float("nan"), "png": str(png),
+            }  # fmt: skip
+
+        runs = interleaved(run, ["before", "after"], args.repeats)
+        rows += [median_row(r, "cpu ms/scan") for r in runs.values()]
+    if rows:
+        print_table(rows, f"maps (r = 20) written to {args.out / 'maps'}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("/tmp/fleetslam-bench/slam"))
     ap.add_argument("--quick", action="store_true", help="one seed, 80 s drives")
+    ap.add_argument("--skip-sim", action="store_true")
     ap.add_argument("--skip-maps", action="store_true")
     ap.add_argument("--skip-intel", action="store_true")
+    ap.add_argument("--repeats", type=int, default=1, help="interleaved runs per configuration")
+    ap.add_argument("--seeds", type=int, default=None, help="simulated drives per plan")
     args = ap.parse_args()
-    seeds = [0] if args.quick else [0, 1]
+    seeds = list(range(args.seeds or (1 if args.quick else 2)))
     duration = 80.0 if args.quick else 160.0
+    warm_up()
 
-    rows = [
-        simulate(plan, seed, duration, backend)
-        for plan in ("office", "loop")
-        for seed in seeds
-        for backend in (True, False)
-    ]
-    print_table(rows, f"simulation: r = 20, T = 2.5, 800 beams, {duration:.0f} s at 0.8 m/s")
+    rows = []
+    for plan in () if args.skip_sim else ("office", "loop"):
+        for seed in seeds:
+            runs = interleaved(
+                lambda c, p=plan, s=seed: simulate(p, s, duration, c),
+                ["before", "after", "none"],
+                args.repeats,
+            )
+            rows += [median_row(r, "cpu ms/scan") for r in runs.values()]
+    if rows:
+        print_table(rows, f"simulation: r = 20, T = 2.5, 800 beams, {duration:.0f} s at 0.8 m/s")
 
-    intel = DATA / "carmen" / "intel-raw-odometry.log"
-    if intel.is_file() and not args.skip_intel:
-        rows = []
-        for backend in ("graph", "none"):
-            res = replay_log(
-                intel, r=20, T=1000, relations=DATA / "relations" / "intel.relations",
-                out_dir=args.out / f"intel-{backend}", backend=backend,
-            )  # fmt: skip
-            m, s = res.metrics, res.relations
-            rows.append({
-                "back end": backend, "Ns": m["scans_used"], "relations": s.used,
-                "trans m": f"{s.trans_mean:.4f} +- {s.trans_std:.4f}",
-                "rot deg": f"{s.rot_mean_deg:.3f} +- {s.rot_std_deg:.3f}",
-                "ms/scan": m["ms_per_used_scan"], "loops": m["loop_closures"],
-            })  # fmt: skip
-            write_png(Path(res.paths["map"]).with_suffix(".pgm"))
-        print_table(rows, "Intel (raw odometry, every scan, r = 20) vs relations/intel.relations")
-        print(f"  GMapping:     {GMAPPING}\n  Cartographer: {CARTOGRAPHER}")
-
+    if INTEL.is_file() and not args.skip_intel:
+        intel_table(args)
     if not args.skip_maps:
-        logs = {
-            "aces": ("carmen/aces-corrected.log.gz", 2.5),
-            "fr079": ("carmen/freiburg-079-corrected.log.gz", 2.5),
-            "csail": ("carmen/csail-corrected.log.gz", float("inf")),  # stamps lost precision
-            "exp2": ("other/exp2.dat", 1000.0),  # 10 Hz with jitter: use every scan
-        }
-        rows = []
-        for name, (rel, T) in logs.items():
-            path = DATA / rel
-            if not path.is_file():
-                continue
-            res = replay_log(path, r=20, T=T, out_dir=args.out / "maps" / name)
-            m = res.metrics
-            png = write_png(Path(res.paths["map"]).with_suffix(".pgm"))
-            rows.append({
-                "log": name, "T": T, "Ns": m["scans_used"], "keys": m["key_scans"],
-                "map": f"{m['map_shape'][0]}x{m['map_shape'][1]}", "Ct s": m["slam_seconds"],
-                "loops": m["loop_closures"], "rejected": m["matches_rejected"], "png": str(png),
-            })  # fmt: skip
-        if rows:
-            print_table(rows, f"maps (r = 20) written to {args.out / 'maps'}")
+        maps_table(args)
 
 
 if __name__ == "__main__":

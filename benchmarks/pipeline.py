@@ -28,16 +28,16 @@ import tempfile
 
 from fleetslam.scenarios.runner import run_scenario
 from fleetslam.scenarios.schema import Scenario, load_scenario
+from fleetslam.slam.backend import LEGACY_OPTIONS
 
 STAGES = ("simulation", "slam", "merging", "planning", "recording")
 DEFAULT_SCENARIOS = ["office_3qcars", "warehouse_6qcars", "campus_12qcars", "campus_24qcars"]
-# the back-end settings of the pipeline before issue 13 (see slam.backend / slam.pose_graph)
-BEFORE_BACKEND = {"solver": "batch"}
 
 
 def before(spec: Scenario) -> Scenario:
     """``spec`` as the pipeline ran it before the fleet-scale work: a fresh merge graph every
-    period and the batch pose-graph solver (the SLAM workers are switched off by the caller)."""
+    period and the back end's old settings (``slam.backend.LEGACY_OPTIONS``: the batch solver,
+    the old loop search; the SLAM workers are switched off by the caller)."""
     robots = []
     for robot in spec.robots:
         slam = robot.slam
@@ -46,7 +46,7 @@ def before(spec: Scenario) -> Scenario:
             backend = options.get("backend", "graph")
             if backend == "graph" or isinstance(backend, dict):
                 extra = backend if isinstance(backend, dict) else {}
-                options["backend"] = {**BEFORE_BACKEND, **extra}
+                options["backend"] = {**LEGACY_OPTIONS, **extra}
             slam = slam.model_copy(update={"options": options})
         robots.append(robot.model_copy(update={"slam": slam}))
     merge = spec.merge.model_copy(update={"incremental": False}) if spec.merge else None

@@ -4,11 +4,12 @@
 
 * Intel (``carmen/intel-raw-odometry.log``, raw odometry, all 910 scans, r = 20) scored with the
   relations metric against ``relations/intel.relations`` (the relations whose both stamps are in
-  the log), with the back end off and on.
+  the log), with the back end off, as before issue 13 (``LEGACY_OPTIONS``: batch solver, old
+  detection) and as now; CPU ms per scan (process time) beside wall ms.
 * Simulated scenarios (800-beam RPLIDAR, r and T from the scenario): ATE, loop closures and the
   median / mean wall time per used scan (front end + back end, closures amortised).
 
-Times are wall clock on a shared machine: compare rows of one run, not runs.
+Times are measured on a shared machine: compare rows of one run, not runs.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ DATA = Path(os.environ.get("FLEETSLAM_DATA", Path(__file__).resolve().parents[2]
 
 
 def intel_rows() -> None:
+    from fleetslam.slam.backend import LEGACY_OPTIONS
     from fleetslam.slam.replay import replay_log
 
     log = DATA / "carmen/intel-raw-odometry.log"
@@ -34,17 +36,20 @@ def intel_rows() -> None:
     print("\nIntel, raw odometry, r = 20, every scan (relations metric, Kuemmerle et al. 2009)")
     print(
         f"{'back end':>9} | {'rel':>4} {'trans m':>16} {'rot deg':>14} | {'loops':>5} "
-        f"{'ms/scan':>7} {'match s':>7} {'opt s':>6}"
+        f"{'cpu ms':>6} {'ms/scan':>7} {'match s':>7} {'opt s':>6}"
     )
-    for backend in ("none", "graph"):
+    configs = {"none": "none", "before": dict(LEGACY_OPTIONS), "graph": "graph"}
+    for name, backend in configs.items():
+        c0 = time.process_time()
         r = replay_log(log, r=20, T=100.0, relations=rel, backend=backend)
+        cpu = 1e3 * (time.process_time() - c0) / max(r.slam.scans_used, 1)
         m, b = r.metrics, r.slam.backend
         ms = f"{b.stats.match_seconds:7.1f} {b.stats.optimise_seconds:6.1f}" if b else " " * 14
         print(
-            f"{backend:>9} | {m['relations_used']:4d} "
+            f"{name:>9} | {m['relations_used']:4d} "
             f"{m['trans_error_mean_m']:.4f} +- {m['trans_error_std_m']:.4f} "
             f"{m['rot_error_mean_deg']:5.2f} +- {m['rot_error_std_deg']:5.2f} | "
-            f"{m['loop_closures']:5d} {m['ms_per_used_scan']:7.1f} {ms}"
+            f"{m['loop_closures']:5d} {cpu:6.1f} {m['ms_per_used_scan']:7.1f} {ms}"
         )
     print(
         "published: GMapping's own poses on the 90 exact matches 0.036 +- 0.027 m / "

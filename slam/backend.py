@@ -3,29 +3,33 @@
 One step method, ``SlamBackend.add_node``: add the sequential edge, every so often look for loop
 closures (older nodes near the current estimate, a wide-window match of the new scan against a
 submap rendered from the scans around the candidate), verify them, and re-optimise the graph.
-Three objects with one job each do the work: ``LoopDetector`` (candidates and the match),
-``ClosureVerifier`` (the edge's information, confirmation of large corrections, the residual
-test) and ``PoseGraph`` (``slam.pose_graph``: edges and optimisation).
+Three objects with one job each do the work: ``LoopDetector`` (candidates and the match, with
+its ``SubmapCache``), ``ClosureVerifier`` (the edge's information, confirmation of large
+corrections, the residual test) and ``PoseGraph`` (``slam.pose_graph``: edges and optimisation).
 
 The steps follow the loop-closure paper's pipeline (Corso & Zakhor, "Indoor Localization
 Algorithms for an Ambulatory Human Operated 3D Mobile Mapping System", Remote Sensing 2013):
-loop-closure extraction (Sec. 2.4; here by proximity in the current estimate, the radius growing
-with the travel since the last closure), a transform estimate robust to large initial error
-(Sec. 2.5; here Cartographer's branch-and-bound matcher, Hess et al. ICRA 2016 Sec. V, instead of
-their genetic matcher), verification before a closure enters the graph (Sec. 2.6; here a score
-threshold, a distinctiveness test against the best alternative pose, a second consistent closure
-for large corrections, and a residual test after optimisation), then graph optimisation (gtsam
-Levenberg-Marquardt, a robust kernel on the loop edges).
+loop-closure extraction (Sec. 2.4; here by proximity in the current estimate, the radius and
+search window growing with the drift expected between the two nodes, the shortest path between
+them through the graph, and at most ``max_candidates`` matches per attempt), a transform
+estimate robust to large initial error (Sec. 2.5; here Cartographer's branch-and-bound matcher,
+Hess et al. ICRA 2016 Sec. V, instead of their genetic matcher), verification before a closure
+enters the graph (Sec. 2.6; here a score threshold, a distinctiveness test against the best
+alternative pose, a second consistent closure for large corrections, and a residual test after
+optimisation), then graph optimisation (gtsam iSAM2, incremental, or Levenberg-Marquardt over
+all nodes; a robust kernel on the loop edges).
 
 Frames: node poses are (x, y, theta) of the robot in the map frame. The pose handed to
 ``add_node`` is taken to be in the frame of the latest ``poses()``: after ``changed`` the caller
-re-renders its map from ``poses()`` and continues tracking from ``poses()[-1]``.
+re-renders its map from ``poses()`` and continues tracking from ``poses()[-1]``. Submaps are
+rendered, cached and matched in the frame of their candidate node.
 """
 
 from __future__ import annotations
 
 import difflib
 import time
+from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 
@@ -34,7 +38,12 @@ import numpy as np
 from fleetslam.slam import se2
 from fleetslam.slam.correlative import floor_covariance
 from fleetslam.slam.errors import FleetslamError
-from fleetslam.slam.loop_matcher import LoopMatch, WideWindowMatcher, render_submap
+from fleetslam.slam.loop_matcher import (
+    LoopMatch,
+    PreparedGrid,
+    WideWindowMatcher,
+    render_submap,
+)
 from fleetslam.slam.pose_graph import (
     ROBUST_KERNELS,
     GraphSettings,
@@ -52,29 +61,76 @@ class DetectionSettings:
     """Loop detection (metres, radians). ``resolution`` (m/cell; None: the robot's own grid cell
     1/r, which ``make_grid_slam`` fills in, and ``SUBMAP_RESOLUTION`` for a back end used on its
     own) and ``likelihood_sigma`` (m; None: one cell) of the submap likelihood grids;
-    ``loop_radius`` how close (current estimate) an older node must be to be a candidate;
     ``loop_min_travel`` path length that must separate the two nodes; ``attempt_travel`` path
-    length between two detection attempts (amortises the cost); ``max_candidates`` per attempt;
-    ``submap_half_window`` nodes each side of the candidate rendered into its submap;
-    ``search_xy``/``search_theta`` the wide-window search, grown by ``drift_rate`` m per m
-    travelled since the last accepted closure (up to ``max_search_xy``; the angular window by
-    ``drift_theta_per_m`` rad per m of that growth), as is ``loop_radius``;
-    ``min_score``/``max_ambiguity`` the matcher's acceptance thresholds."""
+    length between two detection attempts (amortises the cost); ``max_candidates`` the budget:
+    at most this many wide-window matches per attempt, nearest first, at most one per submap
+    window; ``submap_half_window`` nodes each side of the candidate rendered into its submap.
+
+    The drift is the expected error (m, a rough one-sigma) of a candidate's pose relative to
+    the new node: ``drift_rate`` m per m of path. ``drift_model`` "graph" (default) takes the
+    shortest path between the two nodes through the graph (sequential edges count their
+    travel, loop edges ``loop_sigma_xy / drift_rate``), so a candidate the robot closed against
+    recently, directly or through other closures, has a small drift; "travel" (before issue 13)
+    the travel since the last accepted closure anywhere. A candidate must lie within
+    ``loop_radius`` + its drift of the new node (current estimate) and, the information a
+    closure can bring, have a drift of at least ``min_gain``.
+
+    ``search_xy``/``search_theta`` the wide-window search, grown by ``window_drifts`` times
+    the drift (up to ``max_search_xy``; the angular window by ``drift_theta_per_m`` rad per m
+    of that growth); ``min_score``/``max_ambiguity`` the matcher's acceptance thresholds;
+    ``max_step_range`` (m) the range whose point moves one cell per angular step,
+    ``score_floor`` and ``runner_up_fraction`` the matcher's early exits
+    (``WideWindowMatcher``); ``cache_megabytes`` the memory of cached submap grids (least
+    recently used dropped first), a cached grid being re-rendered once a node of its window has
+    moved, relative to the candidate, by more than ``cache_tolerance`` cells at the reach of
+    its scan."""
 
     resolution: float | None = None
     likelihood_sigma: float | None = None
     loop_radius: float = 3.0
     loop_min_travel: float = 5.0
     attempt_travel: float = 1.0
-    max_candidates: int = 2
+    max_candidates: int = 1
     submap_half_window: int = 8
-    search_xy: float = 2.0
-    search_theta: float = 0.7
+    drift_model: str = "graph"
+    min_gain: float = 0.1
+    search_xy: float = 1.0
+    search_theta: float = 0.3
     drift_rate: float = 0.05
     drift_theta_per_m: float = 0.3
+    window_drifts: float = 2.0
     max_search_xy: float = 5.0
     min_score: float = 0.55
     max_ambiguity: float = 0.9
+    max_step_range: float = 10.0
+    score_floor: float = 0.8
+    runner_up_fraction: float = 0.8
+    cache_megabytes: float = 64.0
+    cache_tolerance: float = 0.5
+
+    def __post_init__(self):
+        if self.drift_model not in DRIFT_MODELS:
+            raise FleetslamError(
+                f"unknown drift_model {self.drift_model!r}: use one of {list(DRIFT_MODELS)}"
+            )
+
+
+DRIFT_MODELS = ("graph", "travel")
+
+# The back end before issue 13: batch solver, detection settings (selectable for benchmarks).
+LEGACY_OPTIONS = {
+    "solver": "batch",
+    "kernel_width": 1.0,
+    "drift_model": "travel",
+    "min_gain": 0.0,
+    "max_candidates": 2,
+    "search_xy": 2.0,
+    "search_theta": 0.7,
+    "window_drifts": 1.0,
+    "max_step_range": 10.0,
+    "score_floor": 0.0,
+    "runner_up_fraction": 0.5,
+}
 
 
 @dataclass(frozen=True)
@@ -132,6 +188,57 @@ class BackendStats:
     optimise_seconds: float = 0.0
 
 
+@dataclass
+class _Submap:
+    """A cached submap: its window ``nodes``, their poses (K, 3) in the frame of the centre node
+    when it was rendered, the ``reach`` (m) of their farthest point, and the prepared grid (in
+    the centre node's frame)."""
+
+    nodes: tuple[int, int]
+    local: np.ndarray
+    reach: float
+    prepared: PreparedGrid
+
+
+class SubmapCache:
+    """Likelihood grids of submaps (with their max-grid pyramids), one per centre node, in the
+    centre's own frame: an optimisation that moves the whole window rigidly leaves its grid
+    valid; one that bends the window (a node moved, relative to the centre, by more than
+    ``tolerance`` m at the reach of its scan) has it re-rendered. Least recently used grids are
+    dropped beyond ``max_bytes``."""
+
+    def __init__(self, matcher: WideWindowMatcher, resolution, sigma, tolerance, max_bytes):
+        self.matcher, self.resolution, self.sigma = matcher, resolution, sigma
+        self.tolerance, self.max_bytes = tolerance, max_bytes
+        self._grids: OrderedDict[int, _Submap] = OrderedDict()
+        self.hits = self.renders = self.stale = 0  # counters for reports
+
+    def get(self, centre: int, nodes: np.ndarray, poses: np.ndarray, scans) -> PreparedGrid:
+        """The prepared grid of ``nodes`` (their ``scans``, robot frame) around ``centre`` at
+        ``poses`` (N, 3) map frame, in the frame of ``poses[centre]``."""
+        local = se2.relative(poses[centre], poses[nodes])
+        key = (int(nodes[0]), int(nodes[-1]))
+        entry = self._grids.get(centre)
+        if entry is not None and entry.nodes == key:
+            moved = se2.relative(entry.local, local)
+            err = np.hypot(moved[:, 0], moved[:, 1]) + entry.reach * np.abs(moved[:, 2])
+            if err.max() <= self.tolerance:
+                self._grids.move_to_end(centre)
+                self.hits += 1
+                return entry.prepared
+            self.stale += 1
+        grid = render_submap(local, [scans[k] for k in nodes], self.resolution, self.sigma)
+        reach = max((float(np.hypot(*scans[k].T).max()) for k in nodes if len(scans[k])), default=0)
+        self._grids[centre] = _Submap(key, local, reach, self.matcher.prepare(grid))
+        self._grids.move_to_end(centre)
+        self.renders += 1
+        while sum(e.prepared.nbytes for e in self._grids.values()) > self.max_bytes:
+            if len(self._grids) == 1:
+                break
+            self._grids.popitem(last=False)
+        return self._grids[centre].prepared
+
+
 class LoopDetector:
     """Candidates for node i and the wide-window match against each one's submap (Corso &
     Zakhor 2013 Sec. 2.4-2.5). Poses (N, 3) map frame, travel (N,) m from node 0."""
@@ -143,9 +250,26 @@ class LoopDetector:
             search_theta=s.search_theta,
             min_score=s.min_score,
             max_ambiguity=s.max_ambiguity,
+            max_step_range=s.max_step_range,
+            score_floor=s.score_floor,
+            runner_up_fraction=s.runner_up_fraction,
         )
+        self.cache = self._new_cache()
         self.last_attempt_travel = 0.0
         self.last_closure_node = 0
+
+    def _new_cache(self) -> SubmapCache:
+        s = self.settings
+        res = SUBMAP_RESOLUTION if s.resolution is None else s.resolution
+        tolerance = s.cache_tolerance * res
+        return SubmapCache(
+            self.matcher, res, s.likelihood_sigma, tolerance, s.cache_megabytes * 2**20
+        )
+
+    def follow_grid(self, settings: DetectionSettings) -> None:
+        """New settings with a submap resolution (the cached grids are dropped)."""
+        self.settings = settings
+        self.cache = self._new_cache()
 
     def due(self, travel: float) -> bool:
         """Whether ``attempt_travel`` m have passed since the last attempt (then it starts)."""
@@ -155,26 +279,50 @@ class LoopDetector:
         return True
 
     def drift(self, travel: np.ndarray, i: int) -> float:
-        """Position uncertainty (m) grown since the last accepted closure (or the start):
-        ``drift_rate`` m per m travelled. Detection radius and search window grow with it, so a
-        long excursion can still close its loop (our addition; a crude stand-in for the
-        marginal covariance of the graph)."""
+        """The "travel" drift model: position uncertainty (m) grown since the last accepted
+        closure (or the start), ``drift_rate`` m per m travelled (our addition; a crude
+        stand-in for the marginal covariance of the graph)."""
         return self.settings.drift_rate * (travel[i] - travel[self.last_closure_node])
 
-    def candidates(self, poses: np.ndarray, travel: np.ndarray, i: int) -> list[int]:
-        """Older nodes close to node i in the current estimate and far along the path,
-        nearest first, at most one per submap window (Corso & Zakhor 2013 Sec. 2.4)."""
-        s = self.settings
-        far = np.flatnonzero(travel[:i] <= travel[i] - s.loop_min_travel)
-        if len(far) == 0:
-            return []
+    def _far(self, travel: np.ndarray, i: int) -> np.ndarray:
+        """Nodes at least ``loop_min_travel`` m of travel before node i."""
+        return np.flatnonzero(travel[:i] <= travel[i] - self.settings.loop_min_travel)
+
+    def any_near(self, poses: np.ndarray, travel: np.ndarray, i: int) -> bool:
+        """Whether any node could be a candidate of node i under the "graph" drift model:
+        within ``loop_radius`` plus the largest drift it could have (the sequential path bounds
+        the shortest one), so the shortest paths are computed only when worth it."""
+        s, far = self.settings, self._far(travel, i)
         d = np.hypot(*(poses[far, :2] - poses[i, :2]).T)
-        radius = s.loop_radius + self.drift(travel, i)
-        near = far[d <= radius]
-        chosen: list[int] = []
-        for j in near[np.argsort(d[d <= radius])]:
-            if all(abs(j - c) > 2 * s.submap_half_window for c in chosen):
-                chosen.append(int(j))
+        return bool(np.any(d <= s.loop_radius + s.drift_rate * (travel[i] - travel[far])))
+
+    def candidates(
+        self, poses: np.ndarray, travel: np.ndarray, i: int, path: np.ndarray | None = None
+    ) -> list[tuple[int, float]]:
+        """(node, drift m) pairs to match node i against: older nodes far along the path and
+        close to node i in the current estimate (within ``loop_radius`` + their drift), with a
+        drift of at least ``min_gain`` (a closure must be able to correct something), nearest
+        first, at most one per submap window, at most ``max_candidates`` (Corso & Zakhor 2013
+        Sec. 2.4). ``path`` (N,) m: the shortest path from node i through the graph to every
+        node (``PoseGraph.path_lengths``), for the "graph" drift model. Nearest first because
+        the nearest view overlaps most. Measured on the Intel log (relations error, mean of 8
+        runs perturbed in the last digits): nearest first 0.0210 m; the largest drift first
+        0.0229 m; submaps on every 4th node (more cache hits) 0.0227 m; a failed candidate
+        held back for 3 m of travel 0.0225 m."""
+        s = self.settings
+        far = self._far(travel, i)
+        if len(far) == 0 or s.max_candidates == 0:
+            return []
+        if s.drift_model == "graph":
+            drift = s.drift_rate * path[far]
+        else:
+            drift = np.full(len(far), self.drift(travel, i))
+        d = np.hypot(*(poses[far, :2] - poses[i, :2]).T)
+        ok = (d <= s.loop_radius + drift) & (drift >= s.min_gain)
+        chosen: list[tuple[int, float]] = []
+        for k in np.flatnonzero(ok)[np.argsort(d[ok], kind="stable")]:
+            if all(abs(far[k] - c) > 2 * s.submap_half_window for c, _ in chosen):
+                chosen.append((int(far[k]), float(drift[k])))
             if len(chosen) == s.max_candidates:
                 break
         return chosen
@@ -187,21 +335,26 @@ class LoopDetector:
         nodes = np.arange(lo, hi)
         return nodes[travel[nodes] <= travel[i] - s.loop_min_travel]
 
-    def match(self, poses, travel, scans: list[np.ndarray], i: int, j: int) -> LoopMatch:
+    def match(
+        self, poses, travel, scans: list[np.ndarray], i: int, j: int, drift: float
+    ) -> LoopMatch:
         """Wide-window match of node i's scan (``scans[i]``, robot frame) against the submap
-        around node j; the returned pose is node i's in the map frame."""
+        around node j, the window grown by ``drift`` m; the returned pose (and covariance) is
+        node i's in the map frame. The match runs in node j's frame, where its cached submap
+        lives."""
         s = self.settings
-        nodes = self.submap_nodes(travel, i, j)
-        res = SUBMAP_RESOLUTION if s.resolution is None else s.resolution
-        grid = render_submap(poses[nodes], [scans[k] for k in nodes], res, s.likelihood_sigma)
-        extra = self.drift(travel, i)
-        return self.matcher.match(
-            grid,
+        prepared = self.cache.get(j, self.submap_nodes(travel, i, j), poses, scans)
+        grow = s.window_drifts * drift
+        m = self.matcher.match(
+            prepared,
             scans[i],
-            poses[i],
-            search_xy=min(self.matcher.search_xy + extra, s.max_search_xy),
-            search_theta=min(self.matcher.search_theta + extra * s.drift_theta_per_m, np.pi),
+            se2.relative(poses[j], poses[i]),
+            search_xy=min(self.matcher.search_xy + grow, s.max_search_xy),
+            search_theta=min(self.matcher.search_theta + grow * s.drift_theta_per_m, np.pi),
         )
+        rot = np.eye(3)
+        rot[:2, :2] = se2.rotation(poses[j][2])
+        return replace(m, pose=se2.compose(poses[j], m.pose), covariance=rot @ m.covariance @ rot.T)
 
 
 class ClosureVerifier:
@@ -287,26 +440,30 @@ class ClosureVerifier:
         edges = graph.loop_edges(closures)
         if all(residual_ok(c, graph.estimate, s.agree_xy, s.agree_theta) for c in closures):
             self.stats.agreed += len(closures)
-            self._keep(closures, edges)
+            for e in edges:
+                graph.keep(e)
+            self._kept(closures)
             return True
+
+        def small_residuals(poses: np.ndarray) -> bool:
+            return all(
+                residual_ok(c, poses, s.max_residual_xy, s.max_residual_theta) for c in closures
+            )
+
         t0 = time.perf_counter()
-        result = graph.optimise(edges)
+        kept = graph.try_edges(edges, small_residuals)  # a rejected group is taken out again
         self.stats.optimisations += 1
         self.stats.optimise_seconds += time.perf_counter() - t0
-        if not all(
-            residual_ok(c, result, s.max_residual_xy, s.max_residual_theta) for c in closures
-        ):
+        if not kept:
             self.stats.rejected_by_residual += len(closures)
             return False
-        self._keep(closures, edges)
-        graph.estimate = result
+        self._kept(closures)
         self.changed = True
         return True
 
-    def _keep(self, closures, edges) -> None:
-        for c, e in zip(closures, edges, strict=True):
+    def _kept(self, closures) -> None:
+        for c in closures:
             self.on_keep(c)
-            self.graph.keep(e)
             self.closures.append(c)
 
 
@@ -339,7 +496,8 @@ class SlamBackend:
         fix a resolution (called by the factory that builds the robot's SLAM)."""
         d = self.settings["detection"]
         if d.resolution is None:
-            self.settings["detection"] = self.detector.settings = replace(d, resolution=cell_size)
+            self.settings["detection"] = replace(d, resolution=cell_size)
+            self.detector.follow_grid(self.settings["detection"])
 
     def __getattr__(self, name: str):
         # settings read as attributes (backend.loop_radius); only reached for missing names
@@ -399,10 +557,14 @@ class SlamBackend:
         """Scan points (N, 2) of node ``i`` in its robot frame (m)."""
         return self._points[i]
 
-    def match_against(self, i: int, j: int) -> LoopMatch:
+    def match_against(self, i: int, j: int, drift: float | None = None) -> LoopMatch:
         """Wide-window match of node i's scan against the submap around node j (current
-        estimate); the returned pose is node i's in the map frame."""
-        return self.detector.match(self.graph.estimate, self.graph.travel, self._points, i, j)
+        estimate), the window grown by ``drift`` m (default: the detector's drift for i);
+        the returned pose is node i's in the map frame."""
+        if drift is None:
+            drift = self.detector.drift(self.graph.travel, i)
+        g = self.graph
+        return self.detector.match(g.estimate, g.travel, self._points, i, j, drift)
 
     def add_loop_closure(self, closure: LoopClosure) -> bool:
         """Verify a closure against the graph and keep it if it agrees
@@ -421,12 +583,20 @@ class SlamBackend:
 
     # ------------------------------------------------------------------ steps
     def _detect_and_close(self, i: int) -> None:
-        travel_now = self.graph.travel[i]
+        g = self.graph
+        travel_now = g.travel[i]
+        path = None
+        if self.detector.settings.drift_model == "graph":
+            if not self.detector.any_near(g.estimate, g.travel, i):
+                return  # the shortest paths are only worth computing for a candidate
+            d = self.detector.settings
+            loop_length = self.settings["verification"].loop_sigma_xy / d.drift_rate
+            path = g.path_lengths(i, loop_length)
         # candidates from the estimate as it is now; each match sees closures kept before it
-        for j in self.detector.candidates(self.graph.estimate, self.graph.travel, i):
+        for j, drift in self.detector.candidates(g.estimate, g.travel, i, path):
             self.stats.attempts += 1
             t0 = time.perf_counter()
-            m = self.match_against(i, j)
+            m = self.match_against(i, j, drift)
             self.stats.match_seconds += time.perf_counter() - t0
             if not m.passed:
                 continue

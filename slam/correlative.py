@@ -37,11 +37,40 @@ def sliding_max_pyramid(base: np.ndarray, n_levels: int) -> np.ndarray:
     out[0] = base
     for h in range(1, n_levels):
         s = 1 << (h - 1)
-        m = out[h - 1].copy()
-        m[:, :-s] = np.maximum(m[:, :-s], out[h - 1][:, s:])
-        m[:-s, :] = np.maximum(m[:-s, :], m[s:, :])
-        out[h] = m
+        prev, cur = out[h - 1], out[h]
+        # written in place, without the temporaries of the plain form (same numbers)
+        np.maximum(prev[:, :-s], prev[:, s:], out=cur[:, :-s])
+        cur[:, -s:] = prev[:, -s:]
+        cur[:-s] = np.maximum(cur[:-s], cur[s:])
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def cell_likelihood(ix, iy, h, w, sigma_cells, radius):  # pragma: no cover - compiled
+    """(h, w) float32 field exp(-d^2 / 2 sigma^2), d the distance (cells) from each cell to the
+    nearest of the cells (``ix``, ``iy``), out to ``radius`` cells (0 beyond): the field of an
+    exact distance transform, computed only where it is not negligible (a few thousand
+    endpoint cells times (2 radius + 1)^2 instead of every cell of the grid)."""
+    field = np.zeros((h, w), np.float32)
+    n = 2 * radius + 1
+    kernel = np.empty((n, n), np.float32)
+    for b in range(n):
+        for a in range(n):
+            d2 = (a - radius) ** 2 + (b - radius) ** 2
+            kernel[b, a] = np.exp(-0.5 * d2 / (sigma_cells * sigma_cells))
+    for k in range(ix.shape[0]):
+        cx, cy = ix[k], iy[k]
+        if field[cy, cx] == 1.0:
+            continue  # a cell already holding an endpoint: its neighbourhood is done
+        for b in range(n):
+            yy = cy - radius + b
+            if yy < 0 or yy >= h:
+                continue
+            for a in range(n):
+                xx = cx - radius + a
+                if 0 <= xx < w and kernel[b, a] > field[yy, xx]:
+                    field[yy, xx] = kernel[b, a]
+    return field
 
 
 def rotation_step(resolution: float, range_sq: float) -> float:
@@ -322,20 +351,16 @@ def refine_bicubic(field, pts, pose, x0, y0, res, prior, prior_w, iters, min_f):
 
 
 def bilinear_residuals(
-    values: np.ndarray, origin, res: float, pts: np.ndarray, pose, lever_from_world: bool = False
-):
+    values: np.ndarray, origin, res: float, pts: np.ndarray, pose
+) -> tuple[np.ndarray, np.ndarray]:
     """Bilinear field value L (N,) at the points ``pts`` (N, 2, robot frame) moved to ``pose``
     (0 off the grid; integer cell coordinates are cell centres) and the Jacobian (N, 3) of the
-    residuals 1 - L with respect to (x, y, theta). The rotation's lever arm is R p, or with
-    ``lever_from_world`` (the refinement's historical form, kept so loop closures stay
-    bit-identical: the decisions downstream amplify last-bit changes) (R p + t) - t."""
+    residuals 1 - L with respect to (x, y, theta); the rotation's lever arm is R p."""
     h, w = values.shape
     c, s = np.cos(pose[2]), np.sin(pose[2])
     rx = c * pts[:, 0] - s * pts[:, 1]
     ry = s * pts[:, 0] + c * pts[:, 1]
     wx, wy = rx + pose[0], ry + pose[1]
-    if lever_from_world:
-        rx, ry = wx - pose[0], wy - pose[1]
     u = (wx - origin[0]) / res - 0.5
     v = (wy - origin[1]) / res - 0.5
     x0 = np.floor(u).astype(int)
@@ -355,26 +380,65 @@ def bilinear_residuals(
     return np.where(inside, val, 0.0), jac
 
 
+@numba.njit(cache=True, nogil=True)
+def bilinear_normal(values, x0, y0, res, pts, pose):  # pragma: no cover - compiled
+    """``bilinear_residuals`` summed into the Gauss-Newton normal equations in one pass:
+    (mean L, J'J (3, 3), J'r (3,)) for the residuals r = 1 - L of ``pts`` (N, 2, robot frame)
+    at ``pose`` on the field ``values`` (origin (x0, y0) m, ``res`` m/cell). Compiled: the
+    refinement evaluates it about ten times per match, and numpy's temporaries cost more than
+    the arithmetic."""
+    h, w = values.shape
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    hess = np.zeros((3, 3))
+    grad = np.zeros(3)
+    total = 0.0
+    n = pts.shape[0]
+    for i in range(n):
+        rx = c * pts[i, 0] - s * pts[i, 1]
+        ry = s * pts[i, 0] + c * pts[i, 1]
+        u = (rx + pose[0] - x0) / res - 0.5
+        v = (ry + pose[1] - y0) / res - 0.5
+        iu = int(np.floor(u))
+        iv = int(np.floor(v))
+        if iu < 0 or iv < 0 or iu >= w - 1 or iv >= h - 1:
+            continue  # off the grid: L = 0 and no gradient
+        fx, fy = u - iu, v - iv
+        v00 = values[iv, iu]
+        v10 = values[iv, iu + 1]
+        v01 = values[iv + 1, iu]
+        v11 = values[iv + 1, iu + 1]
+        val = (v00 * (1 - fx) + v10 * fx) * (1 - fy) + (v01 * (1 - fx) + v11 * fx) * fy
+        gx = ((v10 - v00) * (1 - fy) + (v11 - v01) * fy) / res
+        gy = ((v01 - v00) * (1 - fx) + (v11 - v10) * fx) / res
+        j = (-gx, -gy, gx * ry - gy * rx)
+        r = 1.0 - val
+        total += val
+        for a in range(3):
+            grad[a] += j[a] * r
+            for b in range(3):
+                hess[a, b] += j[a] * j[b]
+    return total / max(n, 1), hess, grad
+
+
 def refine_bilinear(
     values: np.ndarray, origin, res: float, pts: np.ndarray, pose: np.ndarray, iterations: int
 ) -> tuple[np.ndarray, float]:
     """Levenberg-damped Gauss-Newton on sum (1 - L(T p))^2 over the bilinear field (see
-    ``bilinear_residuals``), as Cartographer's Ceres matcher does; a step is taken only if it
+    ``bilinear_normal``), as Cartographer's Ceres matcher does; a step is taken only if it
     raises the mean likelihood, so the result is never worse than ``pose``. Returns
     (pose, mean likelihood)."""
     p = np.asarray(pose, float).copy()
-    val, jac = bilinear_residuals(values, origin, res, pts, p, lever_from_world=True)
-    best = val.mean()
+    pts = np.ascontiguousarray(pts, dtype=float)
+    x0, y0 = float(origin[0]), float(origin[1])
+    best, hess, g = bilinear_normal(values, x0, y0, res, pts, p)
     lam = 1e-3
     for _ in range(iterations):
-        hess = jac.T @ jac
-        g = jac.T @ (1.0 - val)
         step = np.linalg.solve(hess + lam * np.diag(np.diag(hess) + 1e-9), -g)
         q = p + step
         q[2] = se2.wrap_angle(q[2])
-        v2, j2 = bilinear_residuals(values, origin, res, pts, q, lever_from_world=True)
-        if v2.mean() > best:
-            p, best, val, jac = q, v2.mean(), v2, j2
+        mean, h2, g2 = bilinear_normal(values, x0, y0, res, pts, q)
+        if mean > best:
+            p, best, hess, g = q, mean, h2, g2
             lam *= 0.3
             if np.abs(step[:2]).max() < 1e-4 and abs(step[2]) < 1e-5:
                 break

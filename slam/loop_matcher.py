@@ -22,7 +22,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
 from fleetslam.slam import correlative, se2
@@ -69,9 +68,9 @@ def render_likelihood_grid(
 ) -> LikelihoodGrid:
     """Likelihood field of scan endpoints (M, 2) given in the map frame (metres).
 
-    Each cell holds exp(-d^2 / (2 sigma^2)) with d the distance (m) to the nearest endpoint cell,
-    so the field is smooth enough for sub-cell refinement and 1 on the walls. ``sigma`` defaults
-    to one cell; ``margin`` (m) pads the bounding box of the points.
+    Each cell holds exp(-d^2 / (2 sigma^2)) with d the distance (m) to the nearest endpoint cell
+    (0 beyond four sigmas), so the field is smooth enough for sub-cell refinement and 1 on the
+    walls. ``sigma`` defaults to one cell; ``margin`` (m) pads the bounding box of the points.
     """
     pts = np.asarray(points_world, float).reshape(-1, 2)
     sigma = resolution if sigma is None else sigma
@@ -82,10 +81,9 @@ def render_likelihood_grid(
     w, h = (np.ceil((hi - lo) / resolution).astype(int) + 1).tolist()
     ix = np.clip(((pts[:, 0] - lo[0]) / resolution).astype(int), 0, w - 1)
     iy = np.clip(((pts[:, 1] - lo[1]) / resolution).astype(int), 0, h - 1)
-    free = np.full((h, w), 255, np.uint8)
-    free[iy, ix] = 0
-    dist = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * resolution
-    values = np.exp(-0.5 * (dist / sigma) ** 2).astype(np.float32)
+    # out to 4 sigmas (exp(-8) = 3e-4, below the pyramid's 1/255 quantum)
+    radius = int(np.ceil(4.0 * sigma / resolution))
+    values = correlative.cell_likelihood(ix, iy, h, w, sigma / resolution, radius)
     return LikelihoodGrid(values, float(resolution), (float(lo[0]), float(lo[1])))
 
 
@@ -99,6 +97,35 @@ def render_submap(
     return render_likelihood_grid(pts, resolution, sigma)
 
 
+@dataclass(frozen=True)
+class PreparedGrid:
+    """A likelihood grid with its max-grid pyramid (``max_pyramid``), built once so that several
+    matches against one submap share it."""
+
+    grid: LikelihoodGrid
+    pyramid: np.ndarray  # (levels, H', W') uint8
+    pad: int  # cells of padding on every side of the pyramid
+
+    @property
+    def nbytes(self) -> int:
+        return self.grid.values.nbytes + self.pyramid.nbytes
+
+
+def prepare_grid(grid: LikelihoodGrid, levels: int) -> PreparedGrid:
+    """``grid`` with a max-grid pyramid of ``levels`` levels."""
+    pyramid, pad = max_pyramid(grid.values, levels)
+    return PreparedGrid(grid, pyramid, pad)
+
+
+def top_level(wx: int, wy: int, levels: int) -> int:
+    """The pyramid level the search starts on for a window of +-wx, +-wy cells: the finest whose
+    blocks split the wider side into at most 4, so that the first bounds already tell rotations
+    apart (a block much wider than the window bounds every rotation by about the same score
+    and the search must descend all of them), and never above the pyramid's top."""
+    span = 2 * max(wx, wy) + 1
+    return int(min(levels - 1, max(0, np.ceil(np.log2(span / 4.0)))))
+
+
 def max_pyramid(values: np.ndarray, levels: int) -> tuple[np.ndarray, int]:
     """Precomputed grids of Hess et al. 2016 Sec. V-C (``correlative.sliding_max_pyramid``):
     level h cell (y, x) holds the maximum of the 2^h x 2^h block of the (padded) base grid
@@ -106,7 +133,10 @@ def max_pyramid(values: np.ndarray, levels: int) -> tuple[np.ndarray, int]:
     uint16 the same way) to halve memory traffic. Returns (levels, H', W') uint8 and the
     padding (cells) added on every side so windows may start off the map."""
     pad = 1 << (levels - 1)
-    base = np.pad(np.round(np.clip(values, 0.0, 1.0) * 255.0).astype(np.uint8), pad)
+    h, w = values.shape
+    base = np.zeros((h + 2 * pad, w + 2 * pad), np.uint8)
+    scaled = np.clip(values, 0.0, 1.0, dtype=np.float32) * np.float32(255.0)
+    base[pad : pad + h, pad : pad + w] = np.rint(scaled, out=scaled)
     return correlative.sliding_max_pyramid(base, levels), pad
 
 
@@ -169,6 +199,8 @@ class WideWindowMatcher:
         max_points: int = 400,
         max_step_range: float = 10.0,
         covariance_inflation: float = 15.0,
+        score_floor: float = 0.0,
+        runner_up_fraction: float = 0.5,
     ):
         self.search_xy = search_xy
         self.search_theta = search_theta
@@ -180,18 +212,27 @@ class WideWindowMatcher:
         self.max_points = max_points
         self.max_step_range = max_step_range
         self.covariance_inflation = covariance_inflation
+        self.score_floor = score_floor
+        self.runner_up_fraction = runner_up_fraction
+
+    def prepare(self, grid: LikelihoodGrid) -> PreparedGrid:
+        """``grid`` with this matcher's pyramid, for several matches against it."""
+        return prepare_grid(grid, self.levels)
 
     def match(
         self,
-        grid: LikelihoodGrid,
+        grid: LikelihoodGrid | PreparedGrid,
         points: np.ndarray,
         initial: np.ndarray,
         search_xy: float | None = None,
         search_theta: float | None = None,
     ) -> LoopMatch:
-        """Match points (N, 2) in the robot frame (metres) against ``grid`` starting from
-        ``initial`` (x, y, theta) in the map frame; returns the best pose found. ``search_xy``
-        (m) and ``search_theta`` (rad) override the window for this match."""
+        """Match points (N, 2) in the robot frame (metres) against ``grid`` (or a prepared grid
+        with its pyramid, ``prepare``) starting from ``initial`` (x, y, theta) in the grid's
+        frame; returns the best pose found. ``search_xy`` (m) and ``search_theta`` (rad)
+        override the window for this match."""
+        prepared = grid if isinstance(grid, PreparedGrid) else self.prepare(grid)
+        grid = prepared.grid
         search_xy = self.search_xy if search_xy is None else search_xy
         search_theta = self.search_theta if search_theta is None else search_theta
         pts = np.asarray(points, float).reshape(-1, 2)
@@ -224,12 +265,13 @@ class WideWindowMatcher:
             return LoopMatch(initial.copy(), 0.0, nan, False)
         centre = 0.5 * (lo + hi)
         wx, wy = np.ceil(0.5 * (hi - lo) / res).astype(int).tolist()
-        pyr, pad = max_pyramid(grid.values, self.levels)
+        pyr, pad = prepared.pyramid, prepared.pad
         pts_c = np.ascontiguousarray(search_pts)
         cx, cy = correlative.rotated_cells(
             pts_c, angles, centre[0], centre[1], grid.origin[0], grid.origin[1], res, pad
         )
-        top, scale, no_prior = pyr.shape[0] - 1, 255.0 * len(search_pts), np.ones(len(angles))
+        top = top_level(wx, wy, pyr.shape[0])
+        scale, no_prior = 255.0 * len(search_pts), np.ones(len(angles))
 
         def search(min_score, exclude=(0, 0, 0, -1, 0)):
             # no prior weight (sig_t = 0): the whole window is equally likely; ``exclude``
@@ -238,7 +280,7 @@ class WideWindowMatcher:
                 pyr, cx, cy, top, wx, wy, scale, no_prior, res, 0.0, min_score, wrap, *exclude
             )
 
-        score, k, bx, by = search(0.0)
+        score, k, bx, by = search(self.score_floor * self.min_score)
         if k < 0:
             return LoopMatch(initial.copy(), 0.0, nan, False)
         pose = np.array([centre[0] + bx * res, centre[1] + by * res, se2.wrap_angle(angles[k])])
@@ -249,7 +291,9 @@ class WideWindowMatcher:
         # can rank two basins wrongly), and the ratio of the two measures ambiguity.
         dk = int(np.ceil(self.distinct_theta / d_theta))
         dxy = int(np.ceil(self.distinct_xy / res))
-        runner_up_min = 0.5 * self.max_ambiguity * score if self.max_ambiguity < 1.0 else score
+        runner_up_min = score
+        if self.max_ambiguity < 1.0:
+            runner_up_min = self.runner_up_fraction * self.max_ambiguity * score
         r_score, rk, rx, ry = 0.0, -1, 0, 0
         if score >= 0.8 * self.min_score:  # a clear failure needs no second opinion
             r_score, rk, rx, ry = search(runner_up_min, (k, bx, by, dk, dxy))

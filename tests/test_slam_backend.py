@@ -141,3 +141,110 @@ def test_large_heading_drift_still_closes_correctly():
     drift = np.hypot(*(est[-1, :2] - truth[-1, :2]))
     final = np.hypot(*(b.poses()[-1, :2] - truth[-1, :2]))
     assert drift > 4.0 and final < 0.15 * drift
+
+
+# --- issue 13: the incremental solver, the candidate budget, the submap cache -------------------
+
+
+def _closed_circle(solver: str, closures, **options):
+    """The drifting circle of 60 nodes with the given true closures (i, j) added one by one."""
+    truth = _circle()
+    b = SlamBackend(attempt_travel=1e9, solver=solver, **options)
+    for k, p in enumerate(_drifting(truth, np.random.default_rng(0))):
+        b.add_node(float(k), p, np.zeros((0, 2)), ODOM_INFO)
+    for i, j in closures:
+        assert b.add_loop_closure(_closure(truth, i, j))
+    return b, truth
+
+
+def test_isam2_and_batch_reach_the_same_optimum():
+    closures = [(59, 0), (45, 15), (50, 10), (30, 5)]
+    batch, _ = _closed_circle("batch", closures)
+    isam2, _ = _closed_circle("isam2", closures)
+    assert isam2.settings["graph"].solver == "isam2"  # the default
+    gap = se2.relative(batch.poses(), isam2.poses())
+    assert np.abs(gap).max() < 1e-4
+    assert batch.stats.optimisations == isam2.stats.optimisations == 4
+
+
+def test_rejected_closure_leaves_the_graph_as_if_never_added():
+    truth = _circle()
+    b, _ = _closed_circle("isam2", [(59, 0), (45, 15)])
+    before = b.poses()
+    wrong = _closure(truth, 40, 20, (2.0, 0.5, 0.7))
+    assert not b.add_loop_closure(wrong)
+    np.testing.assert_array_equal(b.poses(), before)
+    assert len(b.loop_closures) == 2 and b.edges.count((20, 40, "loop")) == 0
+    # later closures see the graph without it: the same result as a graph that never tried it
+    for i, j in [(50, 10), (30, 5)]:
+        assert b.add_loop_closure(_closure(truth, i, j))
+    never, _ = _closed_circle("isam2", [(59, 0), (45, 15), (50, 10), (30, 5)])
+    assert b.edges == never.edges
+    assert np.abs(se2.relative(b.poses(), never.poses())).max() < 1e-4
+    # a what-if optimisation changes nothing either, and the graph is still at its optimum
+    kept = b.poses()
+    assert np.abs(b.optimise([wrong]) - kept).max() > 1e-3
+    np.testing.assert_array_equal(b.poses(), kept)
+    assert np.abs(se2.relative(b.optimise(), kept)).max() < 1e-4
+
+
+def test_candidate_budget_per_attempt_is_respected():
+    rng = np.random.default_rng(5)
+    truth = loop_path(120, laps=1.4)
+    est = _drifting(truth, rng, bias=(0.01, 0.0, 0.004))
+    for budget in (1, 2):
+        # a wide radius and every travelled metre an attempt: many candidates compete
+        b = SlamBackend(max_candidates=budget, loop_radius=6.0, min_gain=0.0)
+        per_attempt = []
+        original = b.detector.candidates
+
+        def counted(*args, _original=original, _seen=per_attempt):
+            chosen = _original(*args)
+            _seen.append(len(chosen))
+            return chosen
+
+        b.detector.candidates = counted
+        for k in range(len(truth)):
+            pose = (
+                est[0] if k == 0 else se2.compose(b.poses()[-1], se2.relative(est[k - 1], est[k]))
+            )
+            attempts = b.stats.attempts
+            b.add_node(0.4 * k, pose, scan(ROOM, truth[k], noise=0.01, rng=rng), ODOM_INFO)
+            assert b.stats.attempts - attempts <= budget
+        assert max(per_attempt) == budget and b.stats.attempts == sum(per_attempt)
+
+
+def test_candidates_nearest_first_and_only_where_a_closure_can_correct_something():
+    from fleetslam.slam.backend import DetectionSettings, LoopDetector
+
+    # 40 nodes 0.25 m apart along x, then node 40 back near node 5
+    poses = np.array([[0.25 * k, 0.0, 0.0] for k in range(40)] + [[1.3, 0.2, np.pi]])
+    travel = np.r_[0.25 * np.arange(40), 12.0]
+    det = LoopDetector(DetectionSettings(max_candidates=2, submap_half_window=3, min_gain=0.1))
+    path = np.abs(travel - travel[-1])  # no closures yet: the path is the travel
+    chosen = det.candidates(poses, travel, 40, path)
+    assert [j for j, _ in chosen] == [5, 12]  # nearest, then the nearest outside its window
+    assert chosen[0][1] == pytest.approx(0.05 * (12.0 - 1.25))  # drift: 0.05 m per m of path
+    # after a closure to node 6 the nodes around it are a short path away (less than 2 m, a
+    # drift under min_gain): the nearest node worth matching is 14, 2.2 m away
+    path = np.r_[np.abs(0.25 * np.arange(40) - 1.5) + 0.2, 0.0]
+    assert [j for j, _ in det.candidates(poses, travel, 40, path)] == [14]
+
+
+def test_submap_cache_survives_rigid_moves_and_rerenders_bent_windows():
+    from fleetslam.slam.backend import SubmapCache
+    from fleetslam.slam.loop_matcher import WideWindowMatcher
+
+    rng = np.random.default_rng(6)
+    truth = loop_path(30)
+    scans = [scan(ROOM, p, noise=0.01, rng=rng) for p in truth]
+    cache = SubmapCache(WideWindowMatcher(), 0.05, None, 0.025, 2**26)
+    nodes = np.arange(2, 9)
+    first = cache.get(5, nodes, truth, scans)
+    assert cache.get(5, nodes, truth, scans) is first
+    shifted = se2.compose([3.0, -1.0, 0.4], truth)  # the whole graph moved rigidly
+    assert cache.get(5, nodes, shifted, scans) is first and cache.hits == 2
+    bent = truth.copy()
+    bent[8, 2] += 0.01  # 10 mrad at several metres of reach moves points by > half a cell
+    assert cache.get(5, nodes, bent, scans) is not first
+    assert (cache.renders, cache.stale) == (2, 1)

@@ -117,3 +117,45 @@ def test_match_covariance_is_large_along_a_corridor():
     pose = np.array([3.2, 1.8, 0.4])
     cov = match_covariance(room, scan(ROOM, pose), pose)
     assert np.sqrt(cov[0, 0]) < 0.05 and np.sqrt(cov[1, 1]) < 0.05 and np.sqrt(cov[2, 2]) < 0.01
+
+
+def test_likelihood_field_is_the_exact_distance_field_near_the_walls():
+    import cv2
+
+    from fleetslam.slam.loop_matcher import render_likelihood_grid
+
+    rng = np.random.default_rng(8)
+    pts = scan(ROOM, np.array([3.2, 1.8, 0.4]), noise=0.01, rng=rng)
+    grid = render_likelihood_grid(pts, 0.05)
+    # the same cells by an exact Euclidean distance transform
+    lo = np.asarray(grid.origin)
+    ix, iy = ((pts - lo) / 0.05).astype(int).T
+    free = np.full(grid.values.shape, 255, np.uint8)
+    free[iy, ix] = 0
+    d = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    exact = np.exp(-0.5 * d**2)
+    near = d <= 4.0  # four sigmas (one cell each); beyond, the field is 0 (exp(-8) before)
+    np.testing.assert_allclose(grid.values[near], exact[near], atol=1e-6)
+    assert grid.values[~near].max() <= np.exp(-8.0) and exact[~near].max() <= np.exp(-8.0)
+
+
+def test_prepared_grid_and_early_exits_change_no_result():
+    rng = np.random.default_rng(0)
+    grid = _room_submap(rng)
+    truth = np.array([3.2, 1.8, 0.4])
+    pts = scan(ROOM, truth, noise=0.01, rng=rng)
+    initial = truth + np.array([0.6, -0.4, 0.2])
+    plain = WideWindowMatcher(search_xy=1.0, search_theta=0.5)
+    fast = WideWindowMatcher(
+        search_xy=1.0, search_theta=0.5, score_floor=0.8, runner_up_fraction=0.8
+    )
+    a = plain.match(grid, pts, initial)
+    prepared = fast.prepare(grid)
+    b = fast.match(prepared, pts, initial)
+    assert fast.match(prepared, pts, initial).pose.tolist() == b.pose.tolist()  # reusable
+    np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
+    assert a.passed and b.passed and a.score == b.score
+    # a scan from elsewhere: the floor stops the search before any pose is refined
+    wrong = scan(CORRIDOR, np.array([0.0, 1.0, 0.0]))
+    m = fast.match(prepared, wrong, np.array([3.0, 1.5, 0.0]))
+    assert not m.passed and m.score == 0.0
