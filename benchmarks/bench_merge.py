@@ -51,11 +51,14 @@ sys.path.insert(0, str(ROOT))
 import fleetslam.merge.feature as feature_module  # noqa: E402
 from fleetslam.merge.correlation import SEARCHES  # noqa: E402
 from fleetslam.merge.evaluation import transform_error  # noqa: E402
-from fleetslam.merge.feature import FeatureOptions, dense_fallback_hypotheses  # noqa: E402
+from fleetslam.merge.feature import (  # noqa: E402
+    FeatureOptions,
+    dense_fallback_hypotheses,
+    pair_verifier,
+)
 from fleetslam.merge.methods import pair_method  # noqa: E402
 from fleetslam.merge.pipeline import merge_maps  # noqa: E402
 from fleetslam.merge.refinement import WallICP  # noqa: E402
-from fleetslam.merge.verification import PairVerifier  # noqa: E402
 from fleetslam.slam import se2  # noqa: E402
 from fleetslam.slam.map_server import read_map  # noqa: E402
 from fleetslam.slam.occupancy_map import OccupancyMap  # noqa: E402
@@ -425,18 +428,7 @@ def dense_only(a, b, modes) -> dict[str, tuple[list, float]]:
     out = {}
     for mode in modes:
         t0 = time.perf_counter()
-        verifier = PairVerifier(
-            a,
-            b,
-            coarse,
-            min_inliers=o.min_inliers,
-            min_acceptance=o.min_acceptance,
-            min_wall_agreement=o.min_wall_agreement,
-            min_overlap_fraction=o.min_overlap_fraction,
-            max_self_similarity=o.max_self_similarity,
-            tolerance_m=o.wall_tolerance,
-            distinct_wall_agreement=o.distinct_wall_agreement,
-        )
+        verifier = pair_verifier(a, b, coarse, o)
         hyps = dense_fallback_hypotheses(
             a, b, coarse, WallICP(a, b), verifier, none, none, 0.0, o.dense_candidates, mode
         )

@@ -326,6 +326,23 @@ class FeatureOptions:
             )
 
 
+def pair_verifier(a: OccupancyMap, b: OccupancyMap, cell: float, o: FeatureOptions) -> PairVerifier:
+    """The verification (merge.verification) of b -> a transforms with the thresholds of
+    ``o``, on the maps at ``cell`` metres (the coarser map resolution)."""
+    return PairVerifier(
+        a,
+        b,
+        cell,
+        min_inliers=o.min_inliers,
+        min_acceptance=o.min_acceptance,
+        min_wall_agreement=o.min_wall_agreement,
+        min_overlap_fraction=o.min_overlap_fraction,
+        max_self_similarity=o.max_self_similarity,
+        tolerance_m=o.wall_tolerance,
+        distinct_wall_agreement=o.distinct_wall_agreement,
+    )
+
+
 def brute_force(options: FeatureOptions) -> FeatureOptions:
     """``options`` with brute-force matching (``BRUTE_FORCE``) where ratio and cross_check were
     left to the caller (None): the matching graph's and relocalization's default."""
@@ -382,18 +399,7 @@ def _feature_pair_at(
     t2 = time.perf_counter()
     threshold = o.threshold_px * pixel_size  # metres
     consensus = SampleConsensus(o.estimator, o.model, threshold, o.max_trials, o.confidence_level)
-    verifier = PairVerifier(
-        a,
-        b,
-        coarse,
-        min_inliers=o.min_inliers,
-        min_acceptance=o.min_acceptance,
-        min_wall_agreement=o.min_wall_agreement,
-        min_overlap_fraction=o.min_overlap_fraction,
-        max_self_similarity=o.max_self_similarity,
-        tolerance_m=o.wall_tolerance,
-        distinct_wall_agreement=o.distinct_wall_agreement,
-    )
+    verifier = pair_verifier(a, b, coarse, o)
     icp = WallICP(a, b) if o.refine else None
     hypotheses = find_hypotheses(
         pa,
