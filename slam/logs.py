@@ -1,5 +1,6 @@
 """Readers for real laser logs: CARMEN (FLASER / ROBOTLASER1 / ODOM, plain or .gz), the
-``intel_gfs.json`` preprocessed Intel scans, and the BreezySLAM Hokuyo log ``exp2.dat``.
+``intel_gfs.json`` preprocessed Intel scans, and the BreezySLAM Hokuyo log ``exp2.dat``; ROS
+bags are read by ``fleetslam.slam.bags`` (``read_log`` dispatches to it).
 
 Every reader returns a ``LaserLog``: plain ``LaserRecord``s in time order (ranges in metres,
 angles in radians in the laser frame, odometry (x, y, theta) in m/rad) and the number of lines
@@ -28,6 +29,11 @@ from fleetslam.slam.errors import FleetslamError
 # CARMEN FLASER: 180 degrees starting at -90 (SOURCES.md sec. 1)
 FLASER_FOV = np.pi
 
+# bags: first bytes of a ROS 1 bag and of an MCAP file, and the suffixes of bag files
+ROS1_MAGIC = b"#ROSBAG V2.0"
+MCAP_MAGIC = b"\x89MCAP"
+BAG_SUFFIXES = {".bag": "ros1", ".mcap": "mcap", ".db3": "sqlite3"}
+
 
 @dataclass
 class LaserRecord:
@@ -44,14 +50,19 @@ class LaserRecord:
 
 @dataclass
 class LaserLog:
-    """Scans in time order, odometry records (stamp, x, y, theta) from ODOM lines, the number
-    of malformed lines skipped, and PARAM values."""
+    """Scans in time order, odometry records (stamp s, x m, y m, theta rad) from ODOM lines (a
+    bag's odometry messages), the number of malformed lines (messages) skipped, PARAM values (a
+    bag's topics and frames), the range (m) at and beyond which a reading is no return, the
+    laser's ``mount`` (x m, y m, yaw rad: its pose in the robot frame, from a bag's /tf_static),
+    and the number of a bag's scans dropped because its odometry does not cover their stamps."""
 
     scans: list[LaserRecord]
     odometry: np.ndarray
     skipped_lines: int = 0
     params: dict = field(default_factory=dict)
     max_range: float = float("inf")
+    mount: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    scans_without_odometry: int = 0
 
 
 def flaser_angles(n: int) -> np.ndarray:
@@ -271,9 +282,34 @@ def read_exp2(path) -> LaserLog:
     return LaserLog(scans, np.zeros((0, 4)), skipped, {}, EXP2_NO_DETECTION + 2.0)
 
 
-def read_log(path, **kw) -> LaserLog:
-    """Read any supported log by its name: ``*.json`` -> intel_gfs JSON, ``*.dat`` -> exp2,
-    anything else -> CARMEN."""
+def bag_kind(path) -> str | None:
+    """What ``path`` is: 'ros2' (a folder with metadata.yaml), 'ros1', 'mcap' or 'sqlite3' (a
+    file, by its first bytes, else by its suffix .bag / .mcap / .db3), or None: not a bag."""
+    path = Path(path)
+    if path.is_dir():
+        return "ros2" if (path / "metadata.yaml").is_file() else None
+    try:
+        with path.open("rb") as f:
+            head = f.read(16)
+    except OSError:
+        head = b""
+    if head.startswith(ROS1_MAGIC):
+        return "ros1"
+    if head.startswith(MCAP_MAGIC):
+        return "mcap"
+    return BAG_SUFFIXES.get(path.suffix.lower())
+
+
+def read_log(path, scan_topic: str = "/scan", odom_topic: str = "/odom", **kw) -> LaserLog:
+    """Read any supported log: a ROS bag (a ROS 2 bag folder with metadata.yaml, a ``.bag``,
+    ``.mcap`` or ``.db3`` file, or a file that starts like a ROS 1 or MCAP bag) -> ``read_bag``
+    with ``scan_topic`` and ``odom_topic``; by name ``*.json`` -> intel_gfs JSON, ``*.dat`` ->
+    exp2, anything else -> CARMEN (``kw``: ``read_carmen``'s options). The topics are ignored
+    for the text formats."""
+    if bag_kind(path) is not None:
+        from fleetslam.slam.bags import read_bag  # rosbags is imported only for a bag
+
+        return read_bag(path, scan_topic=scan_topic, odom_topic=odom_topic)
     name = Path(path).name.lower()
     if name.endswith(".json"):
         return read_intel_json(path)

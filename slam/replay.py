@@ -68,12 +68,17 @@ def replay_log(
     backend="graph",
     max_scans: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    scan_topic: str = "/scan",
+    odom_topic: str = "/odom",
     **slam_options,
 ) -> ReplayResult:
-    """Replay the log at ``path`` (CARMEN .log/.gz, intel_gfs .json or exp2 .dat) through
+    """Replay the log at ``path`` (CARMEN .log/.gz, intel_gfs .json, exp2 .dat, or a ROS bag:
+    ``scan_topic`` LaserScans with ``odom_topic`` odometry, see ``slam.bags.read_bag``) through
     GridSlam at ``r`` cells/m and ``T`` Hz; ranges beyond ``max_range`` m are treated as no
-    return. Writes ``trajectory.tum`` (the log's timestamps, exactly as written), ``map.yaml``
-    + ``map.pgm`` and ``metrics.json`` (strict JSON) into ``out_dir`` (if given; checked before
+    return. The laser's mount read from the log (a bag's /tf_static) is the SLAM's
+    ``sensor_offset`` (x m, y m, yaw rad in the robot frame) unless ``slam_options`` give one.
+    Writes ``trajectory.tum`` (the log's timestamps, exactly as written), ``map.yaml`` +
+    ``map.pgm`` and ``metrics.json`` (strict JSON) into ``out_dir`` (if given; checked before
     the SLAM runs). With a ``relations`` file the trajectory is scored by the Kuemmerle et al.
     2009 metric. ``backend`` as in ``make_grid_slam`` ('graph', 'none', or a dict of back-end
     settings). ``no_return_range`` m of free space is traced along beams without a return (0:
@@ -86,12 +91,13 @@ def replay_log(
     """
     r, T, max_range, no_return_range = check_replay_options(r, T, max_range, no_return_range)
     out = OutputFolder(prepare_out_dir(out_dir)) if out_dir is not None else None
-    log = read_log(path)
+    log = read_log(path, scan_topic=scan_topic, odom_topic=odom_topic)
     rel = read_relations(relations) if relations is not None else None
     max_range = min(max_range, log.max_range)
     check_map_size(log, path, r, max_range, no_return_range)
     if rel is not None:  # a wrong relations file is found before the SLAM runs
         relations_error([rec.stamp_text for rec in log.scans], _placeholder(log), rel)
+    slam_options.setdefault("sensor_offset", log.mount)
     slam = make_grid_slam(
         r,
         T,
@@ -123,6 +129,8 @@ def replay_log(
         "matches_rejected": slam.stats.rejected,
         "odometry_jumps": slam.stats.jumps,
         "skipped_lines": log.skipped_lines,
+        "scans_without_odometry": log.scans_without_odometry,
+        "sensor_offset": [float(v) for v in slam.sensor_offset],
     }
     score, failure = None, None
     if rel is not None:
