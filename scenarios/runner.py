@@ -2,8 +2,9 @@
 
 ``run_scenario`` builds the world and the cars from a validated Scenario, steps the simulation
 at a fixed step, hands each car's scans and odometry to its consumers, and writes the run folder:
-``scenario.yaml`` (resolved), ``recording.rrd``, ``metrics.json`` and ``trajectories/``. Whatever
-happens midway (Ctrl-C, an exception), the folder is written with ``"interrupted": true``.
+``scenario.yaml`` (resolved), ``recording.rrd``, ``metrics.json``, ``trajectories/`` and, when
+asked, ``bag/`` (a ROS 2 bag of every car's turns, ``bag_export``). Whatever happens midway
+(Ctrl-C, an exception), the folder is written with ``"interrupted": true``.
 
 Three kinds of process work at once: this one (simulation, recording, planning), the cars' SLAM
 workers (``car_workers``, one per core when there are several cars) and the merger
@@ -16,7 +17,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,7 @@ import yaml
 
 from fleetslam.merge.result import Similarity2D
 from fleetslam.planning.clearance import inflated_obstacles
+from fleetslam.scenarios.bag_export import NullBag, RunBag, check_bag_folder
 from fleetslam.scenarios.car_workers import car_slams, worker_count
 from fleetslam.scenarios.faults import FaultSchedule
 from fleetslam.scenarios.merge_scoring import MergeScoring
@@ -35,6 +37,7 @@ from fleetslam.scenarios.schema import Scenario
 from fleetslam.scenarios.signals import StopRequest, signals_held
 from fleetslam.scenarios.world import build_world
 from fleetslam.sim.drivers import PurePursuit
+from fleetslam.sim.lidar import LaserScan
 from fleetslam.sim.occupancy import rasterize
 from fleetslam.sim.world import SensorFrame
 from fleetslam.slam import se2
@@ -70,6 +73,18 @@ def points_to_world(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.stack([pose[0] + c * x - s * y, pose[1] + s * x + c * y], axis=1)
 
 
+def seen_turn(robot: RobotRun, frame: SensorFrame) -> tuple[float, LaserScan] | None:
+    """(stamp s, scan) of a turn as the car's SLAM gets it (``RobotRun.observe``): stamped at
+    the turn's end, blind during a dropout burst (NaN ranges); None while the car is parked
+    before it joins (silent)."""
+    stamp = frame.scan.stamp + frame.scan.scan_time
+    if not robot.faults.joined(stamp):
+        return None
+    if not robot.faults.blind(stamp):
+        return stamp, frame.scan
+    return stamp, replace(frame.scan, ranges=np.full_like(frame.scan.ranges, np.nan))
+
+
 class Every:
     """A period on the simulated clock: ``due(t)`` is True once per ``period`` seconds."""
 
@@ -102,9 +117,10 @@ class Runner:
     """Steps one scenario; ``run()`` reads as the list of steps of the pipeline."""
 
     def __init__(self, scenario: Scenario, out_dir: Path, base_dir: Path, record: bool = True,
-                 slam_workers: int | None = None):  # fmt: skip
+                 slam_workers: int | None = None, bag: bool = False):  # fmt: skip
         """``slam_workers``: processes for the cars' SLAM (None: one per core when there are
-        two cars with SLAM or more; 0: in this process)."""
+        two cars with SLAM or more; 0: in this process); ``bag``: write ``bag/``, a ROS 2 bag
+        of every car's turns (``bag_export``)."""
         # build (and so validate) everything before the run folder is created
         self.scenario = scenario
         self.walls, self.sim = build_world(scenario, base_dir)
@@ -118,6 +134,9 @@ class Runner:
         self.merge_clock = Every(spec.every, first=spec.every) if spec else None
         self.out_dir = prepare_out_dir(out_dir, "run folder")
         self.out = OutputFolder(self.out_dir)
+        if bag:
+            check_bag_folder(self.out.path("bag"), self.robots)
+        self.bag = NullBag()
         # the processes are forked before the recording starts its threads
         self.cars = car_slams(slams, slam_workers)
         for name, slam in self.cars.slams.items():
@@ -125,9 +144,13 @@ class Runner:
         try:
             if self.merger is not None:
                 self.merger.start()
+            if bag:  # opened after the forks: a child must not inherit its buffered file
+                lidars = {name: car.lidar.params for name, car in self.sim.cars.items()}
+                self.bag = RunBag(self.out.path("bag"), lidars)
             path = self.out.path("recording.rrd")
             self.rec = Recording(path, list(self.robots)) if record else NullRecording()
         except BaseException:
+            self.bag.close()
             self.close_processes()
             raise
         self.path_clock = Every(PATH_LOG_PERIOD)
@@ -164,8 +187,11 @@ class Runner:
                     self.cars.settle()  # a step cut short by an interrupt
                     metrics = self.write_outputs(interrupted)
                 finally:
-                    self.rec.close()  # sends the rows it holds
-                    self.close_processes()
+                    try:
+                        self.bag.close()  # an interrupted run leaves a readable bag
+                    finally:
+                        self.rec.close()  # sends the rows it holds
+                        self.close_processes()
         return RunResult(self.out_dir, metrics, interrupted)
 
     def close_processes(self) -> None:
@@ -225,6 +251,8 @@ class Runner:
                 if series_due:
                     odometry = robot.to_world(frame.odom_pose)[0]
                     self.rec.odometry(robot.name, odometry, car.speed, robot.odometry_error())
+        with self.stopwatch("bag"):
+            self.write_bag(frames)
         with self.stopwatch("slam"):
             used = iter(self.cars.collect())
         with self.stopwatch("recording"):
@@ -233,6 +261,14 @@ class Runner:
                     robot = self.robots[offer.robot]
                     estimate = robot.to_world(robot.slam.pose)[0]
                     self.rec.estimate(robot.name, estimate, robot.slam_error())
+
+    def write_bag(self, frames: list[SensorFrame]) -> None:
+        """Each turn into the bag as the car's consumers got it (``seen_turn``), in time order
+        (cars' turns ending within one step may come out of order)."""
+        seen = [(turn, frame) for frame in frames
+                if (turn := seen_turn(self.robots[frame.robot], frame)) is not None]  # fmt: skip
+        for (stamp, scan), frame in sorted(seen, key=lambda item: item[0][0]):
+            self.bag.write_turn(frame.robot, stamp, scan, frame.odom_pose, frame.true_pose)
 
     def record_paths_and_maps(self) -> None:
         """Whole paths every PATH_LOG_PERIOD and maps every MAP_LOG_PERIOD simulated seconds
@@ -400,6 +436,10 @@ class Runner:
                       np.array(robot.truth))  # fmt: skip
             write_tum(self.out.path("trajectories", f"{name}.odom.tum"), robot.stamps,
                       np.array(robot.odometry))  # fmt: skip
+            # truth in the frame the car's SLAM estimates in: evo_ape against slam.tum without
+            # alignment gives ate_rmse_m
+            write_tum(self.out.path("trajectories", f"{name}.gt_local.tum"), robot.stamps,
+                      robot.truth_local())  # fmt: skip
             grid = robot.map()
             if grid is not None:
                 write_tum(self.out.path("trajectories", f"{name}.slam.tum"),
@@ -420,10 +460,12 @@ def run_scenario(
     record: bool = True,
     progress=None,
     slam_workers: int | None = None,
+    bag: bool = False,
 ) -> RunResult:
     """Run a validated scenario and write its run folder ``out_dir``; ``base_dir`` resolves
     relative paths in the scenario (its file's folder); ``slam_workers`` processes run the
     cars' SLAM (None: one per core when there are several cars; 0: in this process; the
-    numbers are the same either way). Returns the metrics."""
-    runner = Runner(scenario, Path(out_dir), Path(base_dir), record, slam_workers)
+    numbers are the same either way); ``bag`` also writes ``bag/``, a ROS 2 bag (MCAP) of every
+    car's scans, odometry, tf and ground truth (``bag_export``). Returns the metrics."""
+    runner = Runner(scenario, Path(out_dir), Path(base_dir), record, slam_workers, bag)
     return runner.run(progress)

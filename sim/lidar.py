@@ -300,8 +300,10 @@ class Rplidar:
         self.params = params
         self.rng = rng
         n = params.n_beams
-        self.angle_min = -np.pi
-        self.angle_increment = 2 * np.pi / n
+        # float32 values, as a ROS LaserScan carries them: a bag of the run gives a replay the
+        # very beam angles the run's SLAM got (float64 ones drift 2e-7 rad and so do results)
+        self.angle_min = float(np.float32(-np.pi))
+        self.angle_increment = float(np.float32(2 * np.pi / n))
         self.time_increment = params.scan_time / n
         self.beam_angles = self.angle_min + self.angle_increment * np.arange(n)
 
