@@ -336,6 +336,59 @@ def campus() -> np.ndarray:
     return _array(w)
 
 
+def hospital() -> np.ndarray:
+    """A hospital floor, 140 m x 50 m (x 0..140, y 0..50): two long wings of patient rooms
+    joined by three cross corridors, so that a drive round it closes loops of 190 and 385 m.
+    Corridors are 2.5 m wide, doors 1.2 m; long stretches of blank wall are on purpose (the
+    corridors of a real hospital constrain a scan across, hardly along).
+
+    - South corridor y 10..12.5 and north corridor y 37.5..40, each along the whole width;
+      cross corridors x 0..2.5 (west), 68.75..71.25 (middle) and 137.5..140 (east),
+      y 12.5..37.5.
+    - South rooms (y 0..10) and north rooms (y 40..50) of mixed widths (6 to 27 m), one door
+      each on the corridor (two for the widest); some beds and cabinets behind the doors.
+      Blank stretches: the south corridor x 18..43 (no door on either side, 25 m) and the
+      north corridor x 80..96 (16 m), its south side blank from x 72 to 115.
+    - Between the corridors two closed blocks with a few rooms opening onto the corridors
+      (one door each): WA x 2.5..12 y 20..30, WB x 55..65 y 12.5..20, WC x 25..40
+      y 30..37.5, WD x 60..68.75 y 26..32; EA x 85..97 y 12.5..19, EB x 110..122 y 30..37.5,
+      EC x 128..137.5 y 18..27, ED x 71.25..80 y 20..27.
+    """
+    w = _box(0, 0, 140, 50)
+    # the corridors' walls, with the doors of the rooms along them
+    w += _wall(0, 10, 140, 10, doors=[3.5, 8, 16, 43.5, 47, 55, 59.5, 66, 73, 78.5, 83, 91, 95,
+                                      102.5, 107, 128, 134])  # fmt: skip
+    w += _wall(0, 40, 140, 40, doors=[5, 12.5, 18, 29, 34.5, 44, 52, 61, 66.5, 74, 78, 98, 104,
+                                      112.5, 118, 129, 135])  # fmt: skip
+    w += _wall(2.5, 12.5, 68.75, 12.5, doors=[60]) + _wall(71.25, 12.5, 137.5, 12.5, doors=[88])
+    w += _wall(2.5, 37.5, 68.75, 37.5, doors=[27]) + _wall(71.25, 37.5, 137.5, 37.5, doors=[116])
+    w += _wall(2.5, 12.5, 2.5, 37.5, doors=[25]) + _wall(137.5, 12.5, 137.5, 37.5, doors=[22])
+    w += _wall(68.75, 12.5, 68.75, 37.5, doors=[29]) + _wall(71.25, 12.5, 71.25, 37.5, doors=[24])
+    # south and north rooms: partitions
+    for x in (6, 12, 18, 45, 51, 57, 63, 75, 81, 87, 93, 99, 105, 125, 131):
+        w += _wall(x, 0, x, 10)
+    for x in (8, 16, 24, 32, 40, 48, 56, 64, 76, 100, 108, 116, 124, 132):
+        w += _wall(x, 40, x, 50)
+    # rooms in the blocks between the corridors
+    w += _wall(2.5, 20, 12, 20) + _wall(2.5, 30, 12, 30) + _wall(12, 20, 12, 30)  # WA
+    w += _wall(55, 20, 65, 20) + _wall(55, 12.5, 55, 20) + _wall(65, 12.5, 65, 20)  # WB
+    w += _wall(25, 30, 40, 30) + _wall(25, 30, 25, 37.5) + _wall(40, 30, 40, 37.5)  # WC
+    w += _wall(60, 26, 68.75, 26) + _wall(60, 32, 68.75, 32) + _wall(60, 26, 60, 32)  # WD
+    w += _wall(85, 19, 97, 19) + _wall(85, 12.5, 85, 19) + _wall(97, 12.5, 97, 19)  # EA
+    w += _wall(110, 30, 122, 30) + _wall(110, 30, 110, 37.5) + _wall(122, 30, 122, 37.5)  # EB
+    w += _wall(128, 18, 137.5, 18) + _wall(128, 27, 137.5, 27) + _wall(128, 18, 128, 27)  # EC
+    w += _wall(71.25, 20, 80, 20) + _wall(71.25, 27, 80, 27) + _wall(80, 20, 80, 27)  # ED
+    # furniture: beds (1 x 2 m), cabinets, a reception desk, tables
+    w += _box(1, 1, 2, 3) + _box(4, 6.5, 5.5, 7.2) + _box(13, 2, 14, 4)  # south rooms
+    w += _box(30, 3, 33, 6) + _box(48, 1, 49, 3) + _box(64, 4, 70, 5)
+    w += _box(83, 1, 84, 3) + _box(108, 2, 122, 3) + _box(133, 6, 135, 7.5)
+    w += _box(2, 45, 3, 47) + _box(20, 46, 21, 48) + _box(36, 43, 37.5, 44)  # north rooms
+    w += _box(66, 44, 72, 45.5) + _box(85, 47, 92, 48) + _box(113, 46, 114, 48)
+    w += _box(5, 23, 7, 24) + _box(30, 33, 32, 34) + _box(89, 15, 91, 16)  # block rooms
+    w += _box(130, 21, 131, 23) + _box(75, 22, 76.5, 25)
+    return _array(w)
+
+
 def _register(*plans: Callable[[], np.ndarray]) -> dict[str, Callable[[], np.ndarray]]:
     registry: dict[str, Callable[[], np.ndarray]] = {}
     for plan in plans:
@@ -345,7 +398,9 @@ def _register(*plans: Callable[[], np.ndarray]) -> dict[str, Callable[[], np.nda
     return registry
 
 
-FLOORPLANS: dict[str, Callable[[], np.ndarray]] = _register(office, warehouse, loop, maze, campus)
+FLOORPLANS: dict[str, Callable[[], np.ndarray]] = _register(
+    office, warehouse, loop, maze, campus, hospital
+)
 
 # Suggested closed routes (world metres) through free space; drive them with loop=True.
 ROUTES: dict[str, list[tuple[float, float]]] = {
@@ -377,6 +432,16 @@ ROUTES: dict[str, list[tuple[float, float]]] = {
         (12.0, 11.4), (13.0, 10.7), (50.2, 10.7), (50.9, 12.0), (50.9, 29.5), (50.4, 31.8),
         (10.8, 31.8), (10.2, 29.0), (10.2, 24.5), (10.4, 15.0), (12.0, 13.3),
     ],
+    # a figure of eight on the corridors' centre lines, 385 m: east along the south corridor's
+    # west half, north up the middle cross corridor, east along the north corridor, south down
+    # the east cross corridor, west along the south corridor's east half, north up the middle
+    # again, west along the north corridor and south down the west cross corridor
+    "hospital": [
+        (5.0, 11.25), (68.5, 11.25), (70.0, 13.0), (70.0, 37.0), (71.5, 38.75),
+        (137.0, 38.75), (138.75, 37.0), (138.75, 13.0), (137.0, 11.25), (71.5, 11.25),
+        (70.0, 13.0), (70.0, 37.0), (68.5, 38.75), (3.0, 38.75), (1.25, 37.0), (1.25, 13.0),
+        (3.0, 11.25),
+    ],
 }  # fmt: skip
 # out to the far corner and back along other passages (the braids make the loop possible)
 ROUTES["maze"] = (
@@ -396,6 +461,8 @@ START_POSES: dict[str, list[tuple[float, float, float]]] = {
     "maze": [(1.0, 1.0, 0.0), (19.0, 7.0, np.pi / 2), (9.0, 7.0, np.pi), (1.0, 3.0, -np.pi / 2)],
     "campus": [(20.0, 10.7, 0.0), (50.9, 20.0, np.pi / 2), (30.0, 31.8, np.pi),
                (10.2, 27.0, -np.pi / 2)],
+    "hospital": [(10.0, 11.25, 0.0), (100.0, 38.75, 0.0), (100.0, 11.25, np.pi),
+                 (30.0, 38.75, np.pi)],
 }  # fmt: skip
 
 

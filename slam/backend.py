@@ -336,14 +336,23 @@ class LoopDetector:
         return nodes[travel[nodes] <= travel[i] - s.loop_min_travel]
 
     def match(
-        self, poses, travel, scans: list[np.ndarray], i: int, j: int, drift: float
+        self,
+        poses,
+        travel,
+        scans: list[np.ndarray],
+        i: int,
+        j: int,
+        drift: float,
+        surfaces: list[np.ndarray] | None = None,
     ) -> LoopMatch:
         """Wide-window match of node i's scan (``scans[i]``, robot frame) against the submap
-        around node j, the window grown by ``drift`` m; the returned pose (and covariance) is
-        node i's in the map frame. The match runs in node j's frame, where its cached submap
+        around node j rendered from the nodes' ``surfaces`` (robot frame; default: their
+        scans), the window grown by ``drift`` m; the returned pose (and covariance) is node
+        i's in the map frame. The match runs in node j's frame, where its cached submap
         lives."""
         s = self.settings
-        prepared = self.cache.get(j, self.submap_nodes(travel, i, j), poses, scans)
+        nodes = self.submap_nodes(travel, i, j)
+        prepared = self.cache.get(j, nodes, poses, scans if surfaces is None else surfaces)
         grow = s.window_drifts * drift
         m = self.matcher.match(
             prepared,
@@ -490,6 +499,7 @@ class SlamBackend:
         self.verifier.on_keep = self._closed
         self._stamps: list[float] = []
         self._points: list[np.ndarray] = []
+        self._surfaces: list[np.ndarray] = []
 
     def follow_grid(self, cell_size: float) -> None:
         """Render submaps at the robot's grid cell ``cell_size`` (m, 1/r) unless the settings
@@ -509,17 +519,29 @@ class SlamBackend:
 
     # ------------------------------------------------------------------ public
     def add_node(
-        self, stamp: float, pose: np.ndarray, points: np.ndarray, information: np.ndarray
+        self,
+        stamp: float,
+        pose: np.ndarray,
+        points: np.ndarray,
+        information: np.ndarray,
+        surface: np.ndarray | None = None,
     ) -> int:
         """Add a key scan: ``pose`` (x, y, theta) scan-matched in the map frame, ``points`` (N, 2)
-        its returns in the robot frame (m), ``information`` 3x3 of the front-end match.
-        Returns the node index; may close loops and re-optimise (then sets ``changed``)."""
+        its returns in the robot frame (m), ``information`` 3x3 of the front-end match, and
+        ``surface`` (M, 2, robot frame, m; default: ``points``) the points the submaps around
+        it are rendered from (the returns with the surfaces between them filled in, so that a
+        corridor's submap is as flat along the corridor as the corridor is). Returns the node
+        index; may close loops and re-optimise (then sets ``changed``)."""
         pose = np.asarray(pose, float).reshape(3)
         pts = np.asarray(points, float).reshape(-1, 2)
         pts = pts[np.isfinite(pts).all(axis=1)]
         idx = len(self._stamps)
         self._stamps.append(float(stamp))
         self._points.append(pts)
+        if surface is not None:  # float32: surfaces hold several times the returns' points
+            surface = np.asarray(surface, np.float32).reshape(-1, 2)
+            pts = surface[np.isfinite(surface).all(axis=1)]
+        self._surfaces.append(pts)
         self.graph.add_node(pose, information)
         if idx > 0 and self.detector.due(self.graph.travel[-1]):
             self._detect_and_close(idx)
@@ -564,7 +586,7 @@ class SlamBackend:
         if drift is None:
             drift = self.detector.drift(self.graph.travel, i)
         g = self.graph
-        return self.detector.match(g.estimate, g.travel, self._points, i, j, drift)
+        return self.detector.match(g.estimate, g.travel, self._points, i, j, drift, self._surfaces)
 
     def add_loop_closure(self, closure: LoopClosure) -> bool:
         """Verify a closure against the graph and keep it if it agrees

@@ -449,6 +449,26 @@ def refine_bilinear(
     return p, float(best)
 
 
+def fuse_prior(
+    pose: np.ndarray, information: np.ndarray, prior: np.ndarray, prior_information: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """A scan match fused with a prior (the odometry's prediction): the information-weighted
+    mean x = pose + (I + I_p)^-1 I_p (prior - pose), the heading difference wrapped, and its
+    information I + I_p. Poses (x m, y m, theta rad) and 3x3 informations in one frame. Where
+    the match constrains the pose (I >> I_p) it stays; along a direction the scan cannot see
+    (a corridor's axis, I ~ 0) the pose follows the prior: a Kalman update, which is the
+    soft form of remapping a degenerate solution onto the prior (Zhang, Kaess, Singh, "On
+    degeneracy of optimization-based state estimation problems", ICRA 2016)."""
+    pose = np.asarray(pose, float)
+    info, prior_info = np.asarray(information, float), np.asarray(prior_information, float)
+    diff = np.asarray(prior, float) - pose
+    diff[2] = se2.wrap_angle(diff[2])
+    total = info + prior_info
+    fused = pose + np.linalg.solve(total, prior_info @ diff)
+    fused[2] = se2.wrap_angle(fused[2])
+    return fused, 0.5 * (total + total.T)
+
+
 UNKNOWN_COVARIANCE = np.diag([1e2, 1e2, 1e1])  # (m^2, m^2, rad^2): a match that tells nothing
 
 

@@ -20,20 +20,29 @@ import numpy as np
 
 from fleetslam.slam import se2
 from fleetslam.slam.backend import resolve_backend
+from fleetslam.slam.correlative import fuse_prior
 from fleetslam.slam.grid import LogOddsGrid
 from fleetslam.slam.occupancy_map import OccupancyMap
-from fleetslam.slam.scan_matcher import CorrelativeScanMatcher, field_for_scan, voxel_filter
+from fleetslam.slam.scan_matcher import (
+    CorrelativeScanMatcher,
+    field_for_scan,
+    surface_points,
+    voxel_filter,
+)
 
 
 @dataclass
 class KeyScan:
     """A key scan: ``endpoints`` (N, 2) of every beam and ``hit`` (N,) in the robot frame,
-    ``points`` the voxel-filtered returns used for matching (robot frame)."""
+    ``points`` the voxel-filtered returns used for matching (robot frame), ``surface`` the
+    returns with the surfaces between them filled in (robot frame; the matching reference,
+    kept only while the key is among the recent ones, None after)."""
 
     stamp: float
     endpoints: np.ndarray
     hit: np.ndarray
     points: np.ndarray
+    surface: np.ndarray | None = None
 
 
 @dataclass
@@ -62,6 +71,12 @@ class _Prediction:
 # information of the first node: the back end anchors node 0 and ignores it
 _ANCHOR_INFORMATION = np.diag([1e6, 1e6, 1e6])
 
+# A weak odometry error per step (sigma_xy m, k_xy m/m, sigma_theta rad, k_theta rad/rad) for
+# ``odom_sigma``: a match that constrains the pose keeps it, the odometry decides only where the
+# scan cannot (along a corridor). Opt-in with ``join_surfaces``: on the full Intel bag the two
+# together raised the relations error from 0.027 to 0.49 m (issue 14 note).
+ODOM_SIGMA = (0.05, 0.1, 0.02, 0.1)
+
 
 @dataclass
 class FrontEndStats:
@@ -87,10 +102,15 @@ class GridSlam:
     ``repeated_stamp_dt`` (s) when a log repeats a stamp; the search window grows by
     ``window_growth_xy`` m per m of travel, ``window_growth_theta`` rad per rad of turn and
     ``window_growth_theta_per_m`` rad per m; the likelihood field reaches
-    ``field_margin_sigmas`` field sigmas beyond the window; with ``odom_sigma`` (sigma_xy m,
-    k_xy m/m, sigma_theta rad, k_theta rad/rad) the heading sigma also grows by
-    ``odom_theta_per_xy`` k_xy rad per m; after ``max_rejections`` failed matches in a row the
-    odometry is accepted with sigmas ``forced_sigma_xy`` (m) / ``forced_sigma_theta`` (rad)."""
+    ``field_margin_sigmas`` field sigmas beyond the window; ``odom_sigma`` (sigma_xy m,
+    k_xy m/m, sigma_theta rad, k_theta rad/rad; None: matches alone) is the odometry's error
+    per step, the heading sigma also growing by ``odom_theta_per_xy`` k_xy rad per m: each
+    match is fused with the odometry's prediction by their informations (``fuse_prior``), so
+    that along a corridor, where the scan says nothing, the pose and the key scan's edge follow
+    the odometry; after ``max_rejections`` failed matches in a row the odometry is accepted
+    with sigmas ``forced_sigma_xy`` (m) / ``forced_sigma_theta`` (rad). ``join_surfaces``
+    matches against the recent key scans with the surfaces between their returns filled in
+    (``surface_points``) rather than against their bare returns."""
 
     def __init__(
         self,
@@ -125,6 +145,7 @@ class GridSlam:
         field_margin_sigmas: float = 3.0,
         forced_sigma_xy: float = 0.1,
         forced_sigma_theta: float = np.deg2rad(5.0),
+        join_surfaces: bool = False,
     ):
         if not r > 0:
             raise ValueError("r (cells per metre) must be > 0")
@@ -153,6 +174,7 @@ class GridSlam:
         self.window_growth_theta_per_m = window_growth_theta_per_m
         self.field_margin_sigmas = field_margin_sigmas
         self.forced_sigma_xy, self.forced_sigma_theta = forced_sigma_xy, forced_sigma_theta
+        self.join_surfaces = join_surfaces
         self.grid = LogOddsGrid(1.0 / self.r)
         self.keys: list[KeyScan] = []
         self.node_poses = np.zeros((0, 3))
@@ -258,22 +280,26 @@ class GridSlam:
             self.field_sigma,
             pred.search_xy + self.field_margin_sigmas * self.field_sigma,
         )
-        result = self.matcher.match(
-            field_, points, pred.pose, pred.search_xy, pred.search_theta, pred.prior_information
-        )
+        result = self.matcher.match(field_, points, pred.pose, pred.search_xy, pred.search_theta)
         self.stats.match_seconds.append(time.perf_counter() - t0)
         return result
 
     def _accept(self, result, pred: _Prediction) -> np.ndarray | None:
-        """Take a match scoring at least ``min_score`` (its information returned); else never
-        write it into the map: dead-reckon, and only after ``max_rejections`` failures in a row
-        (a new area, not after a jump) accept the odometry with the weak ``forced_sigma_*``
-        information. None: not a key-scan candidate."""
+        """Take a match scoring at least ``min_score``, fused with the odometry's prediction
+        (the fused information returned); else never write it into the map: dead-reckon, and
+        only after ``max_rejections`` failures in a row (a new area, not after a jump) accept
+        the odometry with the weak ``forced_sigma_*`` information. None: not a key-scan
+        candidate."""
         if result.score >= self.min_score:
             self.stats.matched += 1
             self._rejections = 0
-            self._pose = result.pose
-            return result.information
+            if pred.prior_information is None:
+                self._pose = result.pose
+                return result.information
+            self._pose, information = fuse_prior(
+                result.pose, result.information, pred.pose, np.diag(pred.prior_information)
+            )
+            return information
         self.stats.rejected += 1
         self._rejections += 1
         self._pose = pred.pose
@@ -294,9 +320,18 @@ class GridSlam:
 
     # --- key scans, back end, map -------------------------------------------------------------
     def _add_key(self, stamp, pose, endpoints, hit, points, information) -> None:
-        self.keys.append(KeyScan(stamp, endpoints, hit, points))
+        surface = points
+        if self.join_surfaces:
+            cell = 0.5 * self.match_resolution
+            joined = surface_points(endpoints, hit, self.sensor_offset[:2], cell)
+            surface = voxel_filter(joined, cell)
+        self.keys.append(KeyScan(stamp, endpoints, hit, points, surface))
+        if len(self.keys) > self.local_scans:  # only the recent keys make the reference
+            self.keys[-1 - self.local_scans].surface = None
         if self.backend is not None:
-            self.backend.add_node(stamp, pose.copy(), points, information)
+            # the back end keeps every node's surface for its submaps: one point a cell
+            outline = voxel_filter(surface, self.match_resolution) if self.join_surfaces else None
+            self.backend.add_node(stamp, pose.copy(), points, information, surface=outline)
         self.node_poses = np.vstack([self.node_poses, pose[None]])
         self.used.append(UsedScan(stamp, len(self.keys) - 1, np.zeros(3)))
         self._reference = None
@@ -335,12 +370,12 @@ class GridSlam:
         self.used.append(UsedScan(stamp, anchor, rel))
 
     def _reference_points(self) -> np.ndarray:
-        """Returns of the last ``local_scans`` key scans in the map frame (Karto's running
-        buffer), thinned to half a matching cell."""
+        """Surfaces (``KeyScan.surface``) of the last ``local_scans`` key scans in the map
+        frame (Karto's running buffer), thinned to half a matching cell."""
         if self._reference is None:
             lo = max(0, len(self.keys) - self.local_scans)
             pts = [
-                se2.transform_points(self.node_poses[i], self.keys[i].points)
+                se2.transform_points(self.node_poses[i], self.keys[i].surface)
                 for i in range(lo, len(self.keys))
             ]
             self._reference = voxel_filter(np.vstack(pts), 0.5 * self.match_resolution)

@@ -257,10 +257,15 @@ class WideWindowMatcher:
         else:
             n_half = int(np.ceil(search_theta / d_theta))
             angles = initial[2] + np.arange(-n_half, n_half + 1) * d_theta
-        # Window centre and half widths in cells, clipped to poses inside the grid (+1 m).
+        # Window centre and half widths in cells, clipped to the poses from which a point can
+        # land on the grid. Not to the grid itself: a scanner with a forward field of view
+        # (180 degrees, like the SICKs of the real logs) sees only what lies ahead, so a robot
+        # driving into a submap from behind is outside its points' box; clipped there, the
+        # window left its true pose out and kept an alias along the corridor.
+        reach = float(np.hypot(*pts.T).max())
         xmin, xmax, ymin, ymax = grid.extent
-        lo = np.maximum(initial[:2] - search_xy, [xmin - 1.0, ymin - 1.0])
-        hi = np.minimum(initial[:2] + search_xy, [xmax + 1.0, ymax + 1.0])
+        lo = np.maximum(initial[:2] - search_xy, [xmin - reach, ymin - reach])
+        hi = np.minimum(initial[:2] + search_xy, [xmax + reach, ymax + reach])
         if np.any(hi < lo):
             return LoopMatch(initial.copy(), 0.0, nan, False)
         centre = 0.5 * (lo + hi)

@@ -225,6 +225,52 @@ class CorrelativeScanMatcher:
         return correlative.floor_covariance(cov, self.min_sigma, np.min(self.min_sigma) ** 2)
 
 
+def surface_points(
+    endpoints: np.ndarray,
+    hit: np.ndarray,
+    origin,
+    spacing: float,
+    join_gap: float = 0.2,
+    max_gap_ratio: float = 0.5,
+    max_bend: float = np.deg2rad(8.0),
+) -> np.ndarray:
+    """The returns of one scan with the surfaces between them filled in, every ``spacing`` m:
+    (M, 2) in the frame of ``endpoints`` (N, 2, beam order; ``hit`` (N,) marks returns) and
+    ``origin`` (2,), the sensor position in that frame (m).
+
+    A likelihood field of bare returns is a chain of bumps along a wall seen at a grazing
+    angle (1 degree beams hit a corridor wall 1.25 m away every 1.4 m at 10 m range), and a
+    scan matched against it is pulled to where its returns coincide with the reference's,
+    i.e. back to the reference's pose along the corridor: a corridor then seems to constrain
+    motion along it. With the wall filled in, the field is flat along it, as the world is.
+    Two consecutive returns are joined when they are closer than ``join_gap`` m, or when the
+    gap is at most ``max_gap_ratio`` times the nearer range and both neighbouring gaps run
+    the same way (within ``max_bend`` rad): a straight run of returns is one surface, and a
+    depth step (a door frame in front of a room) bends the run and is left open (the
+    collinearity form of the adaptive breakpoint test, Borges & Aldon, J. Intell. Robot.
+    Syst. 2004)."""
+    p = np.asarray(endpoints, float).reshape(-1, 2)
+    hit = np.asarray(hit, bool).reshape(-1)
+    if len(p) < 2:
+        return p[hit]
+    d = p[1:] - p[:-1]
+    gap = np.hypot(d[:, 0], d[:, 1])
+    pair = hit[1:] & hit[:-1]
+    u = d / np.maximum(gap, 1e-12)[:, None]
+    straight = pair[1:] & pair[:-1] & (np.sum(u[1:] * u[:-1], axis=1) >= np.cos(max_bend))
+    before = np.r_[False, straight]  # pair k runs the way of pair k - 1
+    after = np.r_[straight, False]  # and of pair k + 1
+    rng = np.hypot(*(p - np.asarray(origin, float)[:2]).T)
+    near = np.minimum(rng[1:], rng[:-1])
+    join = pair & ((gap <= join_gap) | (before & after & (gap <= max_gap_ratio * near)))
+    k = np.flatnonzero(join)
+    n = np.floor(gap[k] / spacing).astype(np.int64)  # points inside each joined gap
+    idx = np.repeat(k, n)
+    step = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n) + 1
+    fill = p[idx] + (step / np.repeat(n + 1, n))[:, None] * d[idx]
+    return np.vstack([p[hit], fill])
+
+
 def voxel_filter(points: np.ndarray, size: float) -> np.ndarray:
     """One point per ``size`` x ``size`` m cell (the first), order kept; (N, 2) -> (M, 2)."""
     pts = np.asarray(points, float).reshape(-1, 2)

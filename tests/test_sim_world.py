@@ -180,9 +180,14 @@ def test_four_cars_share_the_suggested_route_without_collisions(name):
         route = rotate_route(ROUTES[name], start)
         sim.add_car(f"c{i}", start, driver=PurePursuit(route, speed=1.5, loop=True))
     run(sim, 40.0)
-    for car in sim.cars.values():
+    for car, start in zip(sim.cars.values(), START_POSES[name], strict=True):
         assert car.collisions == 0 and car.car_collisions == 0, car.name
-        assert car.distance_m > 40 * 1.5 * 0.9 and car.driver.waypoints_passed >= 3
+        assert car.distance_m > 40 * 1.5 * 0.9
+        # every waypoint within 80 % of the distance driven is passed (hospital legs are long)
+        route = np.vstack([start[:2], car.driver.route])
+        along = np.cumsum(np.linalg.norm(np.diff(route, axis=0), axis=1))
+        reached = np.count_nonzero(along < 0.8 * car.distance_m)
+        assert car.driver.waypoints_passed >= max(1, reached), car.name
 
 
 def test_rotate_route_starts_ahead_of_the_pose():
