@@ -2,7 +2,7 @@
 error against ground truth, medians. Run from the repo root:
 
     .venv/bin/python benchmarks/bench_merge.py [--trials N] [--seed S] [--quick]
-        [--only sim|real|speed|dense] [--methods feature,...]
+        [--only sim|real|speed|dense|prior] [--methods feature,...]
         [--dense-search full|coarse-to-fine|both]
 
 (a) simulated maps: crops (13 x 10 m) of sim's office floor plan, rendered straight from its
@@ -22,6 +22,14 @@ error against ground truth, medians. Run from the repo root:
     cut): pairs with a right accepted dense hypothesis (rotation <= 0.5 deg, translation <= one
     cell, after ICP, before the winner's self-similarity check), pairs with a wrong one, time.
     Only a few pairs of (a)-(c) reach the fallback, so this measures it on many more.
+
+(e) starting poses as a prior (issue 14, merge.prior), the feature method on the pairs of (a)
+    and (b), their disjoint pairs, and point-symmetric rooms (tests/test_merge_prior.py: the
+    plain search finds two transforms and rejects the pair as ambiguous): no prior, a right
+    prior (the truth perturbed by N(0, 0.5 m) per axis and N(0, 10 deg), sigmas 0.5 m and 10
+    deg) and a wrong one (the truth 5 m away in a random direction and 90 deg turned, same
+    sigmas). Success, accepted but wrong, false merges of the disjoint pairs, how often an
+    accepted transform disagreed with the prior (refused), median time per pair.
 
 --dense-search: the feature method's FeatureOptions.dense_search (issue 13); "both" runs every
 pair with "full" (the search before issue 13) and "coarse-to-fine", interleaved, with the
@@ -58,7 +66,9 @@ from fleetslam.merge.feature import (  # noqa: E402
 )
 from fleetslam.merge.methods import pair_method  # noqa: E402
 from fleetslam.merge.pipeline import merge_maps  # noqa: E402
+from fleetslam.merge.prior import MapPrior, check_against  # noqa: E402
 from fleetslam.merge.refinement import WallICP  # noqa: E402
+from fleetslam.merge.result import Similarity2D  # noqa: E402
 from fleetslam.slam import se2  # noqa: E402
 from fleetslam.slam.map_server import read_map  # noqa: E402
 from fleetslam.slam.occupancy_map import OccupancyMap  # noqa: E402
@@ -528,12 +538,168 @@ def bench_dense(trials: int, seed: int, seeds, dense_search: str) -> None:
     )
 
 
+PRIOR_SIGMA_XY, PRIOR_SIGMA_THETA = 0.5, np.radians(10.0)
+PRIOR_VARIANTS = ("no prior", "right prior", "wrong prior")
+
+
+def priors_of(t, rng) -> dict:
+    """The priors of (e) for the true transform ``t`` (b -> a): none, right, wrong."""
+    right = MapPrior(
+        t.x + rng.normal(0, PRIOR_SIGMA_XY),
+        t.y + rng.normal(0, PRIOR_SIGMA_XY),
+        t.theta + rng.normal(0, PRIOR_SIGMA_THETA),
+        PRIOR_SIGMA_XY,
+        PRIOR_SIGMA_THETA,
+    )
+    away = rng.uniform(-np.pi, np.pi)
+    wrong = MapPrior(
+        t.x + 5.0 * np.cos(away),
+        t.y + 5.0 * np.sin(away),
+        t.theta + rng.choice([-1, 1]) * np.pi / 2,
+        PRIOR_SIGMA_XY,
+        PRIOR_SIGMA_THETA,
+    )
+    return dict(zip(PRIOR_VARIANTS, (None, right, wrong), strict=True))
+
+
+def symmetric_room(seed: int, theta: float):
+    """A 10 x 7 m room whose furniture is point-symmetric about its centre, cropped twice (the
+    second turned by ``theta``) at 5 cm: two transforms fit equally well (as in
+    tests/test_merge_prior.py)."""
+    rng = np.random.default_rng(seed)
+    centre = np.array([5.0, 3.5, 5.0, 3.5])
+    half = []
+    for _ in range(6):
+        x, y = rng.uniform(1.0, 4.0), rng.uniform(0.8, 6.2)
+        a, length = rng.uniform(0, np.pi), rng.uniform(0.5, 1.2)
+        half.append((x, y, x + length * np.cos(a), y + length * np.sin(a)))
+        half.append((x, y, x + 0.4 * np.cos(a + 1.6), y + 0.4 * np.sin(a + 1.6)))
+    half = np.asarray(half)
+    walls = np.concatenate(
+        [[(0, 0, 10, 0), (10, 0, 10, 7), (10, 7, 0, 7), (0, 7, 0, 0)], half, 2 * centre - half]
+    )
+    inside = np.stack(np.meshgrid(np.arange(0.3, 10, 0.7), np.arange(0.3, 7, 0.7)), -1)
+    size = (11.0, 8.0)
+    pa, pb = crop_pose((5.0, 3.5), size, 0.0), crop_pose((5.0, 3.5), size, theta)
+    a = render(walls, pa, size, 0.05, inside.reshape(-1, 2))
+    b = render(walls, pb, size, 0.05, inside.reshape(-1, 2))
+    return a, b, truth(pa, pb)
+
+
+def prior_cases(trials: int, seed: int, seeds) -> dict[str, list]:
+    """The cases of (e) by set: (a, b, true transform or None for a disjoint pair, prior
+    transform, right(result) or None, cell)."""
+    walls, inside = office()
+    rng = np.random.default_rng(seed)
+    sim = []
+    for r_a, r_b in itertools.combinations_with_replacement(RESOLUTIONS, 2):
+        cell = max(1.0 / r_a, 1.0 / r_b)
+        for _ in range(trials):
+            a, b, t = sim_pair(rng, walls, inside, r_a, r_b)
+            sim.append((a, b, t, t, cell))
+        for _ in range(max(1, trials // 2)):
+            a, b, t = sim_pair(rng, walls, inside, r_a, r_b, overlapping=False)
+            sim.append((a, b, None, t, cell))  # the prior: where b truly is, apart from a
+    sets = {"sim office crops": sim}
+    rooms = [symmetric_room(k, theta) for k in range(4) for theta in (0.7, -2.0)]
+    sets["symmetric rooms"] = [(a, b, t, t, 0.05) for a, b, t in rooms]
+    if (DATA / "maps").is_dir():
+        mapcuts = load_mapcuts()
+        real = []
+        with tempfile.TemporaryDirectory() as tmp:
+            for s in seeds:
+                out = Path(tmp) / str(s)
+                out.mkdir()
+                mapcuts.cut_all(str(DATA), str(out), s)
+                cases = json.loads((out / "cases.json").read_text())
+                loaded = [(read_map(out / c["a"]), read_map(out / c["b"]), c) for c in cases]
+                for i, (a, b, c) in enumerate(loaded):
+                    t = Similarity2D(c["x"], c["y"], c["theta"])
+                    real.append((a, b, c, t, c["cell"]))
+                    # a crop of another building, with the prior of this case's b
+                    real.append((a, loaded[(i + 2) % len(loaded)][1], None, t, c["cell"]))
+        sets["real map cuts"] = (mapcuts, real)
+    return sets
+
+
+def bench_prior(trials: int, seed: int, seeds) -> None:
+    """(e): every case with no prior, a right and a wrong one, interleaved, cache cold."""
+    sets = prior_cases(trials, seed, seeds)
+    match = pair_method("feature")
+    rows = []
+    for title, cases in sets.items():
+        mapcuts = None
+        if isinstance(cases, tuple):
+            mapcuts, cases = cases
+        stats = {
+            v: dict(ok=0, n=0, wrong=0, fm=0, neg=0, refused=0, t=[], t_neg=[])
+            for v in PRIOR_VARIANTS
+        }
+        rng = np.random.default_rng(seed)
+        for k, (a, b, t, prior_t, cell) in enumerate(cases):
+            priors = priors_of(prior_t, rng)
+            for variant in alternate(list(PRIOR_VARIANTS), k):
+                cold(True)
+                prior = priors[variant]
+                res = match(a, b, rng=np.random.default_rng(seed + k), prior=prior)
+                st = stats[variant]
+                st["t" if t is not None else "t_neg"].append(res.seconds)
+                accepted = res.accepted and res.transform is not None
+                if prior is not None and accepted:
+                    st["refused"] += check_against(res.transform, prior).agrees is False
+                if t is None:
+                    st["neg"] += 1
+                    st["fm"] += accepted
+                    continue
+                st["n"] += 1
+                if not accepted:
+                    continue
+                if mapcuts is not None:
+                    rot, err = mapcuts.error(t, res.transform.as_dict())
+                    good = rot <= 0.5 and err <= cell
+                else:
+                    good = score(res, t, b, cell)[0]
+                st["ok"] += good
+                st["wrong"] += not good
+        for v in PRIOR_VARIANTS:
+            st = stats[v]
+            rows.append(
+                [
+                    title,
+                    v,
+                    f"{st['ok']}/{st['n']}",
+                    f"{st['wrong']}/{st['n']}",
+                    f"{st['fm']}/{st['neg']}" if st["neg"] else "-",
+                    "-" if v == "no prior" else str(st["refused"]),
+                    fmt(float(np.median(st["t"]))),
+                    fmt(float(np.median(st["t_neg"])) if st["t_neg"] else None),
+                    fmt(float(np.mean(st["t"] + st["t_neg"]))),
+                ]
+            )
+    table(
+        f"(e) starting poses as a prior, seed {seed}, sim trials {trials}, mapcuts seeds "
+        f"{list(seeds)}; prior sigmas {PRIOR_SIGMA_XY} m, {np.degrees(PRIOR_SIGMA_THETA):g} deg",
+        [
+            "cases",
+            "prior",
+            "success",
+            "accepted but wrong",
+            "false merges (disjoint)",
+            "accepted against the prior (refused)",
+            "median time per overlapping pair (s)",
+            "median time per disjoint pair (s)",
+            "mean time per pair, all (s)",
+        ],
+        rows,
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=4, help="sim trials per resolution pair")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="1 trial, one mapcuts seed, 2 runs")
-    ap.add_argument("--only", choices=["sim", "real", "speed", "dense"], default=None)
+    ap.add_argument("--only", choices=["sim", "real", "speed", "dense", "prior"], default=None)
     ap.add_argument(
         "--methods",
         default=",".join(METHODS),
@@ -558,6 +724,8 @@ def main() -> None:
         bench_speed(runs, args.seed, methods, args.dense_search)
     if args.only in (None, "dense"):
         bench_dense(trials, args.seed, seeds, args.dense_search or "both")
+    if args.only in (None, "prior"):
+        bench_prior(trials, args.seed, seeds)
 
 
 if __name__ == "__main__":

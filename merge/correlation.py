@@ -18,7 +18,13 @@ Two searches for the translation (``SEARCHES``, FeatureOptions.dense_search, iss
 The screens of "coarse-to-fine" (``hopeless_pair``, ``worth_refining``, ``settling``) spare the
 ICP of hypotheses verification could not accept: a pair without walls or known cells enough,
 too little overlap of known cells, b's walls on a's free space, and after the ICP's wide pass
-too few walls on walls."""
+too few walls on walls.
+
+With a prior (merge.prior, issue 14) the search is windowed around it: rotations within
+``PRIOR_SIGMAS`` sigmas of the prior's heading (the orientation-spectrum candidates there and a
+sweep every ``PRIOR_STEP``), and for each the best translation within ``PRIOR_SIGMAS`` sigmas of
+the prior's (``windowed_shifts``, coarse to fine within the window): a stronger peak elsewhere,
+such as the symmetric twin of a corridor, is not looked at."""
 
 from __future__ import annotations
 
@@ -27,10 +33,12 @@ import numpy as np
 
 from fleetslam.merge.estimation import fit_similarity
 from fleetslam.merge.occupancy_image import resample_matrix
+from fleetslam.merge.prior import PRIOR_SIGMAS, MapPrior
 from fleetslam.merge.refinement import WallICP
 from fleetslam.merge.result import Similarity2D
 from fleetslam.merge.verification import PairVerifier, Verdict, pixel_affine
 from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.se2 import wrap_angle
 
 BINS = 180  # orientation histogram over [0, pi): 1 degree per bin
 SEARCHES = ("coarse-to-fine", "full")
@@ -40,6 +48,9 @@ COARSE_BLOCK = 0.3  # metres: the coarse grid of "coarse-to-fine", a wall's leng
 # 3 and 3 keep a margin (1 peak missed 6 of 96: self-similar offices have near-equal peaks).
 PEAKS, REACH = 3, 3
 MIN_WALLS = 10  # wall cells (at the correlation's pixel size) each map needs for a hypothesis
+# The rotation sweep of a windowed search: the ICP of a dense hypothesis walks from a few degrees
+# off (refine_dense), so a step of 3 degrees leaves it at most 1.5; at most PRIOR_TURNS turns.
+PRIOR_STEP, PRIOR_TURNS = np.radians(3.0), 41
 
 
 def orientation_histogram(walls: np.ndarray) -> np.ndarray:
@@ -188,6 +199,97 @@ def moved_cells(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([keys // width, keys % width], 1), lo
 
 
+def prior_turns(candidates: list[float], prior: MapPrior) -> np.ndarray:
+    """The rotations (radians, metric, b -> a) of a search windowed by ``prior``: those of
+    ``candidates`` within ``PRIOR_SIGMAS`` sigma_theta of the prior's heading and a sweep of
+    that window every ``PRIOR_STEP`` (coarser when it would take more than ``PRIOR_TURNS``),
+    sorted by their offset from the prior's heading."""
+    half = min(PRIOR_SIGMAS * prior.sigma_theta, np.pi)
+    count = int(np.clip(np.ceil(2 * half / PRIOR_STEP) + 1, 1, PRIOR_TURNS))
+    sweep = np.linspace(-half, half, count) if count > 1 else np.zeros(1)
+    near = wrap_angle(np.asarray(candidates, float) - prior.theta)
+    offsets = np.unique(np.concatenate([sweep, near[np.abs(near) <= half]]))
+    return prior.theta + offsets
+
+
+def window_scores(
+    target: np.ndarray, cells: np.ndarray, weights: np.ndarray, centre: np.ndarray, reach: int
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The scores sum_m weights_m target[cell_m + shift] of the ``cells`` (M, 2) (row, col) >= 0
+    with ``weights`` (M,) over a non-negative (H, W) ``target`` (zero outside it), for every
+    shift (drow, dcol) within ``reach`` (a disc) of ``centre``: (scores, lo), scores[i, j]
+    being that of the shift lo + (i, j), -1 outside the disc; None when no shift of the window
+    puts a cell on the target. Exact, by one template match over the window's crop of the
+    target, whose cost is the window's and the cells' extent, not the target's."""
+    canvas = np.zeros(cells.max(0) + 1, np.float32)
+    canvas[cells[:, 0], cells[:, 1]] = weights
+    size, shape = np.array(canvas.shape), np.array(target.shape)
+    # the shifts of the window at which the canvas and the target overlap at all
+    lo = np.maximum(centre - reach, 1 - size)
+    hi = np.minimum(centre + reach, shape - 1)
+    if np.any(hi < lo):
+        return None
+    crop = np.zeros(tuple(hi - lo + size), np.float32)
+    src_lo, src_hi = np.maximum(lo, 0), np.minimum(hi + size, shape)
+    inside = (
+        slice(src_lo[0] - lo[0], src_hi[0] - lo[0]),
+        slice(src_lo[1] - lo[1], src_hi[1] - lo[1]),
+    )
+    crop[inside] = target[src_lo[0] : src_hi[0], src_lo[1] : src_hi[1]]
+    scores = cv2.matchTemplate(crop, canvas, cv2.TM_CCORR)
+    rows, cols = np.ogrid[lo[0] : hi[0] + 1, lo[1] : hi[1] + 1]
+    outside = (rows - centre[0]) ** 2 + (cols - centre[1]) ** 2 > reach**2
+    scores[outside] = -1.0  # the prior's position error is isotropic: a disc, not a square
+    return scores, lo
+
+
+def windowed_shifts(
+    target: np.ndarray,
+    movers: list[np.ndarray],
+    centres: list[np.ndarray],
+    reach: int,
+    levels: int,
+    peaks: int = 2,
+) -> list[tuple[np.ndarray, float] | None]:
+    """For each set of moving cells in ``movers`` ((M, 2) int (row, col) >= 0), a shift (drow,
+    dcol) near its ``centres`` entry, within about ``reach`` cells, with a high score
+    sum_m target[cell_m + shift] (as ``best_shifts``), and that score; None when nothing of
+    the window scores. Coarse to fine like ``best_shifts``, but the coarse level scores only
+    the window's shifts (``window_scores`` on blocks of 2^``levels`` cells), whose ``peaks``
+    best local maxima are followed down the pyramid (``window_best``, +-REACH a level)."""
+    f = 2**levels
+    pyramid = [target] + [block_sum(target, 2**k) for k in range(1, levels + 1)]
+    framed = [np.pad(t, 1) for t in pyramid]
+    out = []
+    for cells, centre in zip(movers, centres, strict=True):
+        per_level = [blocks(cells, 2**k) for k in range(levels + 1)]
+        coarse = window_scores(
+            pyramid[levels], *per_level[levels], np.floor_divide(centre, f), -(-reach // f) + 1
+        )
+        if coarse is None:
+            out.append(None)
+            continue
+        scores, lo = coarse
+        best = None
+        for peak in local_peaks(scores, peaks):
+            shift, score = lo + peak, float(scores[peak[0], peak[1]])
+            for k in range(levels - 1, -1, -1):
+                shift, score = window_best(framed[k], *per_level[k], 2 * shift, REACH)
+            if best is None or score > best[1]:
+                best = (shift, score)
+        out.append(best)
+    return out
+
+
+def local_maxima(scores: list[float]) -> list[bool]:
+    """Which entries of ``scores`` (in the order of a sweep) are at least their neighbours:
+    the sweep's neighbouring rotations see one peak, and one start per peak is enough."""
+    s = np.asarray(scores, float)
+    left = np.concatenate([[-np.inf], s[:-1]])
+    right = np.concatenate([s[1:], [-np.inf]])
+    return list((s >= left) & (s >= right))
+
+
 def dense_hypotheses(
     a: OccupancyMap,
     b: OccupancyMap,
@@ -195,11 +297,14 @@ def dense_hypotheses(
     peaks: int = 4,
     tolerance: int = 1,
     search: str = "coarse-to-fine",
+    prior: MapPrior | None = None,
 ) -> list[tuple[Similarity2D, float]]:
     """Candidate transforms b -> a (metric) with their wall-overlap scores (how many of b's wall
     cells land on a's walls dilated by ``tolerance`` pixels), best first: one per rotation
     candidate, its translation by cross-correlation on a's grid resampled to ``pixel_size``
-    metres, searched by ``search`` (see ``SEARCHES``)."""
+    metres, searched by ``search`` (see ``SEARCHES``). With a ``prior`` (b's frame in a's,
+    merge.prior), only rotations and translations within ``PRIOR_SIGMAS`` sigmas of it are
+    searched (``prior_turns``, ``windowed_shifts``), one candidate per peak of the sweep."""
     ma, mb = resample_matrix(a, pixel_size), resample_matrix(b, pixel_size)
     wa, wb = ma == 1, mb == 1
     if wa.sum() < MIN_WALLS or wb.sum() < MIN_WALLS:
@@ -213,12 +318,24 @@ def dense_hypotheses(
     from_a = np.linalg.inv(to_a)
     # an image rotation with rows down is a metric rotation by -theta (up to the maps' yaw)
     turns = [sign * t for t in rotation_candidates(wa, wb, peaks) for sign in (1.0, -1.0)]
+    if prior is not None:
+        turns = list(prior_turns(turns, prior))
     placed = []  # per turn: b's walls turned, (col, row) in a's pixels; their cells; the offset
     for theta in turns:
         turned = Similarity2D(0.0, 0.0, theta).apply(pb)
         q = (from_a @ np.vstack([turned.T, np.ones(len(pb))]))[:2].T
         placed.append((q, *moved_cells(q)))
-    if search == "full":
+    if prior is not None:
+        # the prior's translation in a's pixels (col, row), relative to no translation
+        offset = from_a[:2, :2] @ np.array([prior.x, prior.y])
+        reach = int(np.ceil(PRIOR_SIGMAS * prior.sigma_xy / pixel_size)) + 1
+        centres = [np.round((lo + offset)[::-1]).astype(int) for _, _, lo in placed]
+        movers = [cells for _, cells, _ in placed]
+        found = windowed_shifts(target, movers, centres, reach, pyramid_levels(pixel_size))
+        keep = local_maxima([-np.inf if f is None else f[1] for f in found])
+        placed = [p for p, f, k in zip(placed, found, keep, strict=True) if f and k]
+        shifts = [f for f, k in zip(found, keep, strict=True) if f and k]
+    elif search == "full":
         shifts = []
         for _, cells, _ in placed:
             canvas = np.zeros(cells.max(0) + 1, np.float32)

@@ -37,6 +37,7 @@ from fleetslam.merge.features import (
 )
 from fleetslam.merge.methods import options_of, register_pair_method
 from fleetslam.merge.occupancy_image import OccupancyImage, map_version, occupancy_image
+from fleetslam.merge.prior import MapPrior, agrees_with, gate_correspondences
 from fleetslam.merge.refinement import WallICP
 from fleetslam.merge.result import PairResult, Similarity2D, confidence
 from fleetslam.merge.verification import MIN_ACCEPTANCE, MIN_INLIERS, PairVerifier, Verdict
@@ -231,10 +232,13 @@ def dense_fallback_hypotheses(
     threshold: float,
     candidates: int,
     dense_search: str = "coarse-to-fine",
+    prior: MapPrior | None = None,
 ) -> list[Hypothesis]:
     """Hypotheses from merge.correlation (orientation spectrum + wall cross-correlation) when the
     features gave none that passes: the ``candidates`` best, refined by ICP from up to half a
     metre and verified on the maps alone; their inliers are the feature matches they explain.
+    With a ``prior`` (b's frame in a's), the correlation searches only the window around it
+    (merge.correlation.dense_hypotheses).
 
     ``dense_search`` (merge.correlation.SEARCHES): "full" is the search and the refinement of
     every candidate as before issue 13; "coarse-to-fine" searches coarse to fine, gives up at
@@ -246,7 +250,8 @@ def dense_fallback_hypotheses(
     far_free = far_free_space(verifier.ma, icp_reach(verifier, pixel_size)) if screen else None
     corners = probe_points(b, np.zeros((0, 2)))
     out, starts = [], []
-    for start, _score in dense_hypotheses(a, b, pixel_size, search=dense_search)[:candidates]:
+    found = dense_hypotheses(a, b, pixel_size, search=dense_search, prior=prior)
+    for start, _score in found[:candidates]:
         if screen and any(not _distinct(start, s, corners, 2 * pixel_size) for s in starts):
             continue  # its ICP would retrace that of the better one
         starts.append(start)
@@ -254,6 +259,76 @@ def dense_fallback_hypotheses(
         near = np.linalg.norm(transform.apply(pb) - pa, axis=1) < threshold if len(pa) else []
         out.append(Hypothesis(np.nonzero(near)[0], transform, verdict, dense=True))
     return out
+
+
+def prior_hypotheses(
+    a: OccupancyMap,
+    b: OccupancyMap,
+    pixel_size: float,
+    pa: np.ndarray,
+    pb: np.ndarray,
+    prior: MapPrior,
+    consensus: SampleConsensus,
+    icp: WallICP | None,
+    verifier: PairVerifier,
+    rng: np.random.Generator,
+    o: FeatureOptions,
+    threshold: float,
+) -> list[Hypothesis]:
+    """Hypotheses (b -> a) consistent with ``prior`` (b's frame in a's, merge.prior): MSAC or
+    RANSAC on the tentative correspondences pa[i] <-> pb[i] (metres) that the prior's
+    prediction gates (``gate_correspondences``, within ``threshold`` metres beyond its
+    sigmas), then, if none passes and ``o.dense_fallback``, the dense search in the prior's
+    window on the maps at ``pixel_size`` metres. Only hypotheses that still agree with the
+    prior after their ICP are kept: the others are the unrestricted search's to find."""
+    idx = np.nonzero(gate_correspondences(prior, pa, pb, threshold))[0]
+    out = find_hypotheses(
+        pa[idx],
+        pb[idx],
+        consensus,
+        icp,
+        verifier,
+        rng,
+        o.max_hypotheses,
+        o.min_inliers,
+        2 * threshold,
+        o.model == "similarity",
+    )
+    for h in out:
+        h.inliers = idx[h.inliers]
+    out = [h for h in out if agrees_with(h.transform, prior)]
+    if o.dense_fallback and not any(h.verdict.accepted for h in out):
+        # the window holds few distinct peaks: half the candidates spare ICPs on pairs the
+        # prior puts where the maps do not fit
+        candidates = max(2, o.dense_candidates // 2)
+        found = dense_fallback_hypotheses(
+            a, b, pixel_size, icp, verifier, pa, pb, threshold, candidates, o.dense_search, prior
+        )
+        out += [h for h in found if agrees_with(h.transform, prior)]
+    return out
+
+
+def decide(
+    hypotheses: list[Hypothesis],
+    verifier: PairVerifier,
+    o: FeatureOptions,
+    at: np.ndarray,
+    distance: float,
+) -> tuple[Hypothesis, Hypothesis | None, Verdict] | None:
+    """The winner of ``hypotheses`` (``choose``), its rival and its final verdict (with the
+    costly self-similarity check when it passed the others); None without hypotheses."""
+    if not hypotheses:
+        return None
+    best, rival = choose(hypotheses, o.ambiguity_ratio, at, distance)
+    verdict = best.verdict
+    if verdict.accepted:  # the costly self-similarity check, for the winner only
+        verdict = verifier.verify(best.transform, None if best.dense else len(best.inliers))
+    return best, rival, verdict
+
+
+def passed(decision: tuple[Hypothesis, Hypothesis | None, Verdict] | None) -> bool:
+    """Whether ``decide`` accepted its winner with no rival."""
+    return decision is not None and decision[2].accepted and decision[1] is None
 
 
 RATIO = 0.95  # Lowe's ratio test of the matches (feature-based merging paper 4.4)
@@ -357,11 +432,16 @@ def _feature_pair_at(
     name_b: str,
     rng: np.random.Generator | None,
     o: FeatureOptions,
+    prior: MapPrior | None = None,
 ) -> PairResult:
     """Match map ``b`` against map ``a`` once, at the pixel size ``o.pixel_size``: the
     PairResult's transform maps b's metric frame into a's (p_a = s R p_b + t). Both maps are
     rendered at one pixel size so features share one scale; verification and ICP work at the
     maps' own (coarser) resolution.
+
+    With a ``prior`` (b's frame in a's, merge.prior) the hypotheses consistent with it are
+    searched first (``prior_hypotheses``) and decided on alone, by the same verification;
+    when none passes, the search below runs as without a prior and ``prior_search`` says so.
 
     Steps: occupancy images, keypoints away from exploration frontiers, nearest-neighbour
     matches, then up to ``o.max_hypotheses`` MSAC/RANSAC hypotheses, each from the outliers of
@@ -401,22 +481,39 @@ def _feature_pair_at(
     consensus = SampleConsensus(o.estimator, o.model, threshold, o.max_trials, o.confidence_level)
     verifier = pair_verifier(a, b, coarse, o)
     icp = WallICP(a, b) if o.refine else None
-    hypotheses = find_hypotheses(
-        pa,
-        pb,
-        consensus,
-        icp,
-        verifier,
-        rng,
-        o.max_hypotheses,
-        o.min_inliers,
-        2 * threshold,  # the ICP search radius
-        o.model == "similarity",
-    )
-    if o.dense_fallback and not any(h.verdict.accepted for h in hypotheses):
-        hypotheses += dense_fallback_hypotheses(
-            a, b, coarse, icp, verifier, pa, pb, threshold, o.dense_candidates, o.dense_search
+    at, distance = probe_points(b, pb), 4 * pixel_size  # where rivals are told apart
+    decision = None
+    if prior is not None:
+        hypotheses = prior_hypotheses(
+            a, b, coarse, pa, pb, prior, consensus, icp, verifier, rng, o, threshold
         )
+        decision = decide(hypotheses, verifier, o, at, distance)
+        if passed(decision):
+            result.prior_search = "found near the prior"
+        else:
+            why = "none near it" if decision is None else decision[2].reason or "ambiguous"
+            result.prior_search = (
+                f"nothing consistent with the prior verified ({why}): searched without it"
+            )
+            decision = None
+    if decision is None:
+        hypotheses = find_hypotheses(
+            pa,
+            pb,
+            consensus,
+            icp,
+            verifier,
+            rng,
+            o.max_hypotheses,
+            o.min_inliers,
+            2 * threshold,  # the ICP search radius
+            o.model == "similarity",
+        )
+        if o.dense_fallback and not any(h.verdict.accepted for h in hypotheses):
+            hypotheses += dense_fallback_hypotheses(
+                a, b, coarse, icp, verifier, pa, pb, threshold, o.dense_candidates, o.dense_search
+            )
+        decision = decide(hypotheses, verifier, o, at, distance)
     result.t_estimation = time.perf_counter() - t2
 
     def finish(accepted: bool, reason: str | None) -> PairResult:
@@ -426,12 +523,9 @@ def _feature_pair_at(
 
     if min(len(fa), len(fb)) < 2 and not any(h.verdict.accepted for h in hypotheses):
         return finish(False, f"too few keypoints ({len(fa)} in {name_a}, {len(fb)} in {name_b})")
-    if not hypotheses:
+    if decision is None:
         return finish(False, f"no consistent transform among {len(pairs)} matches")
-    best, rival = choose(hypotheses, o.ambiguity_ratio, probe_points(b, pb), 4 * pixel_size)
-    verdict = best.verdict
-    if verdict.accepted:  # the costly self-similarity check, for the winner only
-        verdict = verifier.verify(best.transform, None if best.dense else len(best.inliers))
+    best, rival, verdict = decision
     result.transform, result.inliers = best.transform, len(best.inliers)
     if best.dense:
         result.method = "feature (dense fallback)"
@@ -461,17 +555,20 @@ def feature_pair(
     name_b: str = "b",
     rng: np.random.Generator | None = None,
     options: FeatureOptions | None = None,
+    prior: MapPrior | None = None,
     **given: object,
 ) -> PairResult:
     """The feature pair method: b's frame -> a's frame (p_a = s R p_b + t, metres), with
     ``options`` (default ``FeatureOptions()``) and the ``given`` keywords replacing its fields
-    (an unknown one is a FleetslamError with "did you mean"). When no transform is accepted at
-    the first pixel size, features are detected again on images of each of
+    (an unknown one is a FleetslamError with "did you mean"). ``prior``: b's frame in a's
+    with its uncertainty (merge.prior), searched near first at every pixel size (see
+    ``_feature_pair_at``); it never changes what verification accepts. When no transform is
+    accepted at the first pixel size, features are detected again on images of each of
     ``fallback_pixel_sizes`` metres (unless equal to the first), which sees the walls at other
     scales; the first accepted result wins, else the first attempt's rejection is reported.
     ``seconds`` and the timings add up over the attempts."""
     o = options_of(FeatureOptions, options, given, "feature")
-    first = _feature_pair_at(a, b, name_a, name_b, rng, o)
+    first = _feature_pair_at(a, b, name_a, name_b, rng, o, prior)
     if first.accepted or o.pixel_size not in (None, "coarse"):
         return first
     used = max(a.resolution, b.resolution, o.min_pixel_size)
@@ -479,7 +576,7 @@ def feature_pair(
     for size in o.fallback_pixel_sizes:
         if abs(size - used) < 0.01 * used:
             continue
-        again = _feature_pair_at(a, b, name_a, name_b, rng, replace(o, pixel_size=size))
+        again = _feature_pair_at(a, b, name_a, name_b, rng, replace(o, pixel_size=size), prior)
         spent += again.seconds
         if again.accepted:
             again.seconds = spent

@@ -44,6 +44,13 @@ from fleetslam.merge.methods import options_of
 from fleetslam.merge.methods import pair_method as lookup_pair_method
 from fleetslam.merge.occupancy_image import map_version
 from fleetslam.merge.options import RematchRule
+from fleetslam.merge.prior import (
+    MapPrior,
+    checked_pair,
+    pair_priors,
+    placement_checks,
+    takes_prior,
+)
 from fleetslam.merge.result import MapPlacement, MergeResult, PairResult, Similarity2D
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.occupancy_map import OccupancyMap
@@ -258,6 +265,7 @@ class _Cached:
     version_a: Hashable
     version_b: Hashable
     merge: int  # the merge it was matched in (PairCache.begin counts them)
+    prior: MapPrior | None = None  # the pair's prior it was matched with
 
 
 @dataclass
@@ -301,12 +309,20 @@ class PairCache:
         return self._quiet.get(name, False) and self._busy.get(name, 0) >= matched_in
 
     def lookup(
-        self, na: str, ea: MapEntry, nb: str, eb: MapEntry, min_confidence: float = 0.0
+        self,
+        na: str,
+        ea: MapEntry,
+        nb: str,
+        eb: MapEntry,
+        min_confidence: float = 0.0,
+        prior: MapPrior | None = None,
     ) -> tuple[PairResult | None, str]:
         """(cached result or None, REUSE, STALE or MATCH) for the pair (na, nb) at the maps'
-        current entries; an edge is a cached result passing ``is_edge(min_confidence)``."""
+        current entries and with the pair's ``prior`` (merge.prior; a result matched with
+        another prior, or none, is matched again); an edge is a cached result passing
+        ``is_edge(min_confidence)``."""
         cached = self._pairs.get((na, nb))
-        if cached is None:
+        if cached is None or cached.prior != prior:
             return None, MATCH
         if (cached.version_a, cached.version_b) == (ea.version, eb.version):
             return cached.result, REUSE
@@ -317,9 +333,17 @@ class PairCache:
         edge = is_edge(cached.result, min_confidence)
         return cached.result, rematch_action(self.rule, edge, changes, settled)
 
-    def store(self, na: str, ea: MapEntry, nb: str, eb: MapEntry, result: PairResult) -> None:
-        """Keep ``result``, matched on the maps' current entries."""
-        self._pairs[(na, nb)] = _Cached(result, ea.version, eb.version, self._merges)
+    def store(
+        self,
+        na: str,
+        ea: MapEntry,
+        nb: str,
+        eb: MapEntry,
+        result: PairResult,
+        prior: MapPrior | None = None,
+    ) -> None:
+        """Keep ``result``, matched on the maps' current entries with the pair's ``prior``."""
+        self._pairs[(na, nb)] = _Cached(result, ea.version, eb.version, self._merges, prior)
         if self.rule is not None:
             self._snapshot(na, ea)
             self._snapshot(nb, eb)
@@ -377,6 +401,10 @@ class TopologyGraph:
     ``cache``: the PairCache of the pair results (default: a new one that matches a pair again
     whenever one of its maps changed); a PairCache with a RematchRule, shared by graphs of
     successive merges, matches a pair again only when its maps changed enough to matter.
+    ``priors``: map name -> merge.prior.MapPrior, the pose of the map's frame in the
+    reference's (checked by the caller, merge.prior.check_priors): a pair whose two maps have
+    one (the reference has its own frame) is matched with the pair's prior when the pair
+    method takes one, and every result is checked against it; placements too.
     """
 
     def __init__(
@@ -389,6 +417,7 @@ class TopologyGraph:
         resolution: float | None = None,
         rng: np.random.Generator | None = None,
         cache: PairCache | None = None,
+        priors: dict[str, MapPrior] | None = None,
         **pair_options,
     ):
         self.match = (
@@ -401,6 +430,8 @@ class TopologyGraph:
         self.resolution = resolution
         self.rng = np.random.default_rng() if rng is None else rng
         self.pair_options = matching_options(pair_method, pair_options)
+        self.priors = dict(priors or {})
+        self.takes_prior = takes_prior(self.match)
         self._maps: dict[str, MapEntry] = {}
         self.cache = PairCache() if cache is None else cache
         self.matched_last = 0  # pair-method calls made by the last merge()
@@ -448,12 +479,13 @@ class TopologyGraph:
         tree does not need them, so their old results stand."""
         names = self.names
         order = [(na, nb) for i, na in enumerate(names) for nb in names[i + 1 :]]
+        priors = pair_priors(self.priors, self._reference(), order)
         out, todo = {}, []
         self.cache.begin(self._maps)
         linked = nx.utils.UnionFind(names)
         for na, nb in order:
             old, action = self.cache.lookup(
-                na, self._maps[na], nb, self._maps[nb], self.min_confidence
+                na, self._maps[na], nb, self._maps[nb], self.min_confidence, priors.get((na, nb))
             )
             if action == REUSE:
                 out[na, nb] = old
@@ -471,13 +503,15 @@ class TopologyGraph:
                 continue
             ea, eb = self._maps[na], self._maps[nb]
             child = np.random.default_rng(self.rng.integers(0, 2**63 - 1))
+            prior = priors.get((na, nb))
+            given = {"prior": prior} if prior is not None and self.takes_prior else {}
             pair = self.match(
-                ea.grid, eb.grid, name_a=na, name_b=nb, rng=child, **self.pair_options
+                ea.grid, eb.grid, name_a=na, name_b=nb, rng=child, **self.pair_options, **given
             )
-            pair = replace(pair, a=na, b=nb)
+            pair = checked_pair(replace(pair, a=na, b=nb), prior)
             self.matched_last += 1
             self.matched_pairs.append(pair)
-            self.cache.store(na, ea, nb, eb, pair)
+            self.cache.store(na, ea, nb, eb, pair, prior)
             out[na, nb] = pair
             if is_edge(pair, self.min_confidence):
                 linked.union(na, nb)
@@ -490,7 +524,7 @@ class TopologyGraph:
         names = self.names
         if not names:
             raise FleetslamError("the topology graph holds no map")
-        reference = self.reference if self.reference in self._maps else names[0]
+        reference = self._reference()
         pairs = self.pairs()
         ref, placed, reasons = place_maps(
             names, pairs, self.min_confidence, reference, self.keep_reference
@@ -499,13 +533,19 @@ class TopologyGraph:
             MapPlacement(n, self._maps[n].file, n in placed, placed.get(n), reasons.get(n))
             for n in names
         ]
+        maps = placement_checks(maps, ref, self.priors, reference)
         merged = [n for n in names if n in placed]
         global_map = None
         if self.fuse is not None:
             global_map = self.fuse(
                 [self._maps[n].grid for n in merged], [placed[n] for n in merged], self.resolution
             )
-        return MergeResult(ref, maps, pairs, global_map)
+        used = {n: p for n, p in self.priors.items() if n in self._maps}
+        return MergeResult(ref, maps, pairs, global_map, used)
+
+    def _reference(self) -> str:
+        """The requested reference while present, else the earliest added map."""
+        return self.reference if self.reference in self._maps else self.names[0]
 
 
 def merge_by_graph(

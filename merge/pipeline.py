@@ -5,7 +5,8 @@ map_server files and ``merge.json`` for ``fleetslam merge``."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import functools
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,14 @@ from fleetslam.merge.graph import (
 )
 from fleetslam.merge.methods import pair_method
 from fleetslam.merge.options import MergeOptions
+from fleetslam.merge.prior import (
+    MapPrior,
+    check_priors,
+    checked_pair,
+    pair_priors,
+    placement_checks,
+    takes_prior,
+)
 from fleetslam.merge.result import MapPlacement, MergeResult, PairResult, Similarity2D
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.map_server import read_map, write_map
@@ -89,8 +98,10 @@ def checked_fuse(maps, transforms, resolution: float | None, mode: str = "bayes"
 
 def refuse_small_maps(fn: Callable, method: str) -> Callable:
     """The pair method ``fn``, returning a rejected PairResult with a reason (not calling ``fn``)
-    when either map is narrower than MIN_MATCH_CELLS cells: too small for any feature."""
+    when either map is narrower than MIN_MATCH_CELLS cells: too small for any feature. Its
+    signature is ``fn``'s (functools.wraps), so whether it takes a ``prior`` shows through."""
 
+    @functools.wraps(fn)
     def match(a: OccupancyMap, b: OccupancyMap, name_a="a", name_b="b", **options) -> PairResult:
         for name, grid in ((name_a, a), (name_b, b)):
             if min(grid.shape) < MIN_MATCH_CELLS:
@@ -118,8 +129,8 @@ class Merger:
     without a match. The fused global map is kept too, keyed by the merged maps' versions and
     transforms: when none of them changed it is not fused again.
 
-    Deterministic: what is matched again depends only on the maps' contents, and each merge
-    draws from its own ``rng``. A fresh Merger's first merge matches exactly what
+    Deterministic: what is matched again depends only on the maps' contents (and priors), and
+    each merge draws from its own ``rng``. A fresh Merger's first merge matches exactly what
     ``merge_maps`` always did (caches empty); ``merge_maps`` is that one-shot merge.
 
     Counters over all merges: ``pairs_matched`` (pair-method calls), ``pairs_reused`` (pair
@@ -142,13 +153,16 @@ class Merger:
         names: Sequence[str],
         rng: np.random.Generator | None = None,
         files: Sequence[str | None] | None = None,
+        priors: Mapping[str, MapPrior] | None = None,
     ) -> MergeResult:
         """Merge ``maps`` (each in its own metric frame) into the frame of the first one, as
-        ``merge_maps`` says; ``rng`` seeds the pair methods of this merge."""
+        ``merge_maps`` says; ``rng`` seeds the pair methods of this merge; ``priors`` (map
+        name -> merge.prior.MapPrior) narrow the search of the pairs that have one."""
         if len(maps) == 0:
             raise FleetslamError("give at least one map to merge")
         if len(names) != len(maps) or len(set(names)) != len(names):
             raise FleetslamError("give every map one distinct name")
+        priors = check_priors(priors, list(names))
         o = self.options
         if o.resolution is not None:
             check_global_size(maps[0], o.resolution)
@@ -156,13 +170,13 @@ class Merger:
         files = list(files) if files is not None else [None] * len(maps)
         entries = [MapEntry(m, map_version(m), f) for m, f in zip(maps, files, strict=True)]
         if o.topology == "graph" or (o.topology == "auto" and len(maps) >= 3):
-            result = self._graph(entries, list(names), rng)
+            result = self._graph(entries, list(names), rng, priors)
         else:
-            result = self._star(entries, list(names), rng)
+            result = self._star(entries, list(names), rng, priors)
         result.global_map = self._fuse(result, dict(zip(names, entries, strict=True)))
         return result
 
-    def _graph(self, entries: list[MapEntry], names: list[str], rng) -> MergeResult:
+    def _graph(self, entries: list[MapEntry], names: list[str], rng, priors) -> MergeResult:
         # the graph is given the guarded callable, so the method's own matching options
         # (brute force for "feature") are applied here, by name
         graph = TopologyGraph(
@@ -172,6 +186,7 @@ class Merger:
             fuse=None,
             rng=rng,
             cache=self.graph_cache,
+            priors=priors,
             **matching_options(self.options.method, self.pair),
         )
         for n, e in zip(names, entries, strict=True):
@@ -182,16 +197,25 @@ class Merger:
         self.pair_seconds += sum(p.seconds for p in graph.matched_pairs)
         return result
 
-    def _star(self, entries: list[MapEntry], names: list[str], rng) -> MergeResult:
+    def _star(self, entries: list[MapEntry], names: list[str], rng, priors) -> MergeResult:
+        order = [(a, b) for a in names for b in names if a != b]
+        pair_prior = pair_priors(priors, names[0], order)
+        with_prior = takes_prior(self.match)
+
         def match(i: int, j: int) -> PairResult:
-            old, action = self.star_cache.lookup(names[i], entries[i], names[j], entries[j])
+            prior = pair_prior.get((names[i], names[j]))
+            old, action = self.star_cache.lookup(
+                names[i], entries[i], names[j], entries[j], prior=prior
+            )
             if action == REUSE:
                 self.pairs_reused += 1
                 return old
             # STALE too: j is unplaced when tried, so nothing links it yet
             a, b = entries[i].grid, entries[j].grid
-            pair = self.match(a, b, name_a=names[i], name_b=names[j], rng=rng, **self.pair)
-            self.star_cache.store(names[i], entries[i], names[j], entries[j], pair)
+            given = {"prior": prior} if prior is not None and with_prior else {}
+            pair = self.match(a, b, name_a=names[i], name_b=names[j], rng=rng, **self.pair, **given)
+            pair = checked_pair(pair, prior)
+            self.star_cache.store(names[i], entries[i], names[j], entries[j], pair, prior)
             self.pairs_matched += 1
             self.pair_seconds += pair.seconds
             return pair
@@ -203,7 +227,8 @@ class Merger:
             MapPlacement(n, e.file, k in placed, placed.get(k), reasons.get(k))
             for k, (n, e) in enumerate(zip(names, entries, strict=True))
         ]
-        return MergeResult(names[0], placements, pairs, None)
+        placements = placement_checks(placements, names[0], priors, names[0])
+        return MergeResult(names[0], placements, pairs, None, priors)
 
     def _fuse(self, result: MergeResult, entries: dict[str, MapEntry]) -> OccupancyMap:
         """The global map of ``result``'s merged maps, fused again only when a merged map's
@@ -228,10 +253,18 @@ def merge_maps(
     options: MergeOptions | None = None,
     rng: np.random.Generator | None = None,
     files: Sequence[str | None] | None = None,
+    priors: Mapping[str, MapPrior] | None = None,
     **given,
 ) -> MergeResult:
     """Merge ``maps`` into the frame of the first one as ``options`` say (``MergeOptions``; the
-    ``given`` keywords replace its fields or, if none, the pair method's options). Topology
+    ``given`` keywords replace its fields or, if none, the pair method's options).
+
+    ``priors`` (map name -> merge.prior.MapPrior: the pose of that map's frame in the first
+    map's frame, metres and radians, with 1-sigma uncertainties; the first map's own prior, if
+    given, defines the frame the others are in): a pair whose two maps have one is searched
+    near it first (merge.feature) but accepted only by the same verification; a verified
+    transform that disagrees wins and the prior is reported refused (``prior`` of the pair and
+    of the map in merge.json); a map nothing verifies is not placed at its prior. Topology
     "star": each map is matched by the pair method against the reference, and failing that
     against maps already placed (transforms compose along the chain). "graph": every pair is
     matched and maps are placed along the maximum spanning tree of the matching topology graph
@@ -243,7 +276,7 @@ def merge_maps(
         raise FleetslamError("give at least one map to merge")
     if len(names) != len(maps) or len(set(names)) != len(names):
         raise FleetslamError("give every map one distinct name")
-    return Merger(MergeOptions.of(options, **given)).merge(maps, names, rng, files)
+    return Merger(MergeOptions.of(options, **given)).merge(maps, names, rng, files, priors)
 
 
 def map_names(paths: Sequence[str | Path]) -> list[str]:
@@ -264,24 +297,30 @@ def merge_files(
     out_dir: str | Path,
     seed: int | None = 0,
     options: MergeOptions | None = None,
+    priors: dict[str, MapPrior] | None = None,
     **given,
 ) -> MergeResult:
-    """Read map_server maps, merge them (``merge_maps`` with ``options`` and the ``given``
-    keywords; the first map is the reference) and write ``out_dir/global.yaml`` +
-    ``global.pgm`` and ``out_dir/merge.json`` (strict JSON). FleetslamError, before any
-    matching, for unknown names or options, a bad ``resolution``, an ``out_dir`` that cannot be
-    used, and an unreadable or invalid map file."""
+    """Read map_server maps, merge them (``merge_maps`` with ``options``, the ``given``
+    keywords and the ``priors``, keyed by the maps' names, ``map_names``, e.g. from
+    merge.prior.read_priors; the first map is the reference) and write
+    ``out_dir/global.yaml`` + ``global.pgm`` and ``out_dir/merge.json`` (strict JSON).
+    FleetslamError, before any matching, for unknown names or options, a prior for a map that
+    is not merged (listing the maps' names), a bad ``resolution``, an ``out_dir`` that cannot
+    be used, and an unreadable or invalid map file."""
     if len(paths) < 2:
         raise FleetslamError("give at least two map YAML files to merge")
     options = MergeOptions.of(options, **given)
+    names = map_names(paths)
+    priors = check_priors(priors, names)
     out = OutputFolder(prepare_out_dir(out_dir))
     maps = [read_map(p) for p in paths]
     result = merge_maps(
         maps,
-        map_names(paths),
+        names,
         options,
         rng=np.random.default_rng(seed),
         files=[str(p) for p in paths],
+        priors=priors,
     )
     write_map(result.global_map, out.path("global.yaml"))
     out.write_json(result.to_json(), "merge.json", indent=1)

@@ -69,6 +69,31 @@ def confidence(inliers: int, matches: int) -> float:
     return float(inliers) / (8.0 + 0.3 * float(matches))
 
 
+@dataclass(frozen=True)
+class PriorCheck:
+    """How a found (verified) transform compares with a prior (merge.prior, issue 14):
+    ``agrees`` (None: nothing was verified to compare), the offset of the map frame's
+    position (metres) and heading (degrees) from the prior, the Mahalanobis ``distance``
+    (sigmas) and, unless it agrees, a one-line ``reason``."""
+
+    agrees: bool | None
+    offset_m: float | None = None
+    offset_deg: float | None = None
+    distance: float | None = None
+    reason: str | None = None
+
+    def to_json(self) -> dict:
+        """The ``prior`` entry of merge.json for a map or pair that was given one."""
+        return {
+            "given": True,
+            "agrees": self.agrees,
+            "offset_m": _opt(self.offset_m),
+            "offset_deg": _opt(self.offset_deg),
+            "distance_sigmas": _opt(self.distance),
+            "reason": self.reason,
+        }
+
+
 @dataclass
 class PairEstimate:
     """What a merge plug-in returns for a pair of maps (a, b): ``transform`` maps b's map frame
@@ -108,9 +133,16 @@ class PairResult:
     wall_agreement: float | None = None
     overlap_fraction: float | None = None
     self_similarity: float | None = None
+    # the pair's prior (merge.prior: b's frame in a's) and how the result compares with it;
+    # ``prior_search``: how the pair method used it (None: it did not)
+    prior: PriorCheck | None = None
+    prior_search: str | None = None
 
     def to_json(self) -> dict:
         t = self.transform
+        prior = None
+        if self.prior is not None:
+            prior = {**self.prior.to_json(), "search": self.prior_search}
         return {
             "a": self.a,
             "b": self.b,
@@ -132,6 +164,7 @@ class PairResult:
             "t_description": float(self.t_description),
             "t_matching": float(self.t_matching),
             "t_estimation": float(self.t_estimation),
+            "prior": prior,
         }
 
 
@@ -145,6 +178,7 @@ class MapPlacement:
     merged: bool
     transform: Similarity2D | None
     reason: str | None = None
+    prior: PriorCheck | None = None  # the map's prior against its placement (None: no prior)
 
     def to_json(self) -> dict:
         t = self.transform if self.merged and self.transform is not None else None
@@ -157,18 +191,20 @@ class MapPlacement:
             "theta": None if t is None else float(t.theta),
             "scale": None if t is None else float(t.scale),
             "reason": self.reason,
+            "prior": {"given": False} if self.prior is None else self.prior.to_json(),
         }
 
 
 @dataclass
 class MergeResult:
     """All maps placed in the reference (first map's) frame, the pair results behind the
-    placements, and the fused global map."""
+    placements, the fused global map and the priors the merge was given (merge.prior)."""
 
     reference: str
     maps: list[MapPlacement]
     pairs: list[PairResult]
     global_map: OccupancyMap | None
+    priors: dict = field(default_factory=dict)  # name -> merge.prior.MapPrior, as given
 
     def placement(self, name: str) -> MapPlacement:
         return next(m for m in self.maps if m.name == name)
@@ -187,4 +223,5 @@ class MergeResult:
             "reference": self.reference,
             "maps": [m.to_json() for m in self.maps],
             "pairs": [p.to_json() for p in self.pairs],
+            "priors": {name: p.as_dict() for name, p in self.priors.items()},
         }

@@ -106,6 +106,9 @@ def run(
         parser=integer("--slam-workers", 0, MAX_WORKERS),
         help="Processes for the cars' SLAM (default: one per core with 2+ cars; 0: in-process).",
     ),
+    bag: bool = typer.Option(
+        False, "--bag", help="Also write bag/: a ROS 2 bag (MCAP) of scans, odometry, tf, truth."
+    ),
 ) -> None:
     """Run a scenario headless and write its run folder; its path is printed on stdout.
 
@@ -118,7 +121,7 @@ def run(
         spec, path = load_scenario(scenario, seed=seed, duration=duration)
         out = out or Path("runs") / f"{spec.name}-{time.strftime('%Y%m%d-%H%M%S')}"
         with new_out_dir(out):
-            runner = Runner(spec, out, path.parent, not no_record, slam_workers)
+            runner = Runner(spec, out, path.parent, not no_record, slam_workers, bag)
     try:
         with progress_bar(spec.name, float(spec.duration)) as update:
             result = runner.run(update)
@@ -197,23 +200,86 @@ def view(
 
 
 # --- replay / dataset (slam) ----------------------------------------------------------------
+def _number_list(option: str, lo: float, hi: float, unit: str):
+    """A typer ``parser`` for ``option``: comma-separated finite numbers in (lo, hi]."""
+    one = number(option, lo, hi, lo_open=True, unit=unit)
+
+    def parse(text) -> list[float]:
+        return [one(v.strip()) for v in str(text).split(",")]
+
+    return parse
+
+
+def _relations_list(text: str | None, logs: list[Path]) -> list[Path | None] | None:
+    """``--relations`` as one file per log (an empty entry: none for that log); a single log's
+    file whose name holds a comma is taken whole when that file exists."""
+    if text is None:
+        return None
+    if len(logs) == 1 and Path(text).is_file():
+        return [Path(text)]
+    return [Path(v.strip()) if v.strip() else None for v in text.split(",")]
+
+
+def _replay_summary(m: dict, relations) -> list[str]:
+    lines = [
+        f"scans used {m['scans_used']}, map {m['map_shape'][0]} x {m['map_shape'][1]}, "
+        f"{m['slam_seconds']:.1f} s, {m['loop_closures']} loop closures, "
+        f"{m['skipped_lines']} malformed lines skipped"
+    ]
+    if relations is not None:
+        s = relations
+        lines.append(
+            f"relations used {s.used}: {s.trans_mean:.4f} +- {s.trans_std:.4f} m, "
+            f"{s.rot_mean_deg:.3f} +- {s.rot_std_deg:.3f} deg"
+        )
+    return lines
+
+
 @app.command()
 def replay(
-    log: Path = typer.Argument(..., help="CARMEN log (.log/.gz), intel_gfs .json or exp2 .dat."),
-    r: float = typer.Option(
-        20.0,
+    logs: list[Path] = typer.Argument(
+        ...,
+        help="Logs: CARMEN (.log/.gz/.clf), intel_gfs .json, exp2 .dat, ROS bags (.bag, .mcap, "
+        ".db3, or a ROS 2 bag folder). Two or more: each into OUT/<stem>/.",
+    ),
+    r: str = typer.Option(
+        "20",
         "--r",
-        parser=number("--r", 0, MAX_R, lo_open=True, unit=" cells/m"),
-        help=f"Grid resolution, cells per metre (0 < r <= {MAX_R:g}).",
+        parser=_number_list("--r", 0, MAX_R, " cells/m"),
+        help=f"Grid resolution, cells per metre (0 < r <= {MAX_R:g}): one for all logs or "
+        "R1,R2,... one per log.",
     ),
-    T: float = typer.Option(
-        2.5,
+    T: str = typer.Option(
+        "2.5",
         "--T",
-        parser=number("--T", 0, 1000, lo_open=True, unit=" Hz"),
-        help="Scan rate, scans per second (0 < T <= 1000; high: use all).",
+        parser=_number_list("--T", 0, 1000, " Hz"),
+        help="Scan rate, scans per second (0 < T <= 1000; high: use all): one for all logs or "
+        "T1,T2,... one per log.",
     ),
-    relations: Path = typer.Option(None, "--relations", help="Kuemmerle relations file."),
+    relations: str = typer.Option(
+        None,
+        "--relations",
+        help="Kuemmerle relations file: one for all logs or F1,F2,... one per log (an empty "
+        "entry skips a log: a.rel,,b.rel).",
+    ),
     out: Path = typer.Option(..., "--out", help="Output folder."),
+    merge: bool = typer.Option(
+        False, "--merge", help="Merge the maps as 'fleetslam merge' does into OUT/merge/."
+    ),
+    truth: Path = typer.Option(
+        None,
+        "--truth",
+        help="truth.json ('fleetslam dataset split'): score the merge into "
+        "OUT/merge/metrics.json (needs --merge).",
+    ),
+    prior: Path = typer.Option(
+        None,
+        "--prior",
+        help="Priors YAML: map (log stem) -> {x, y, theta, sigma_xy, sigma_theta} in the first "
+        "log's frame (needs --merge).",
+    ),
+    scan_topic: str = typer.Option("/scan", "--scan-topic", help="A bag's LaserScan topic."),
+    odom_topic: str = typer.Option("/odom", "--odom-topic", help="A bag's odometry topic."),
     backend: str = typer.Option("graph", "--backend", help="'graph' (loop closure) or 'none'."),
     max_range: float = typer.Option(
         40.0,
@@ -221,28 +287,79 @@ def replay(
         parser=number("--max-range", 0, 1000, lo_open=True, unit=" m"),
         help="Use returns up to this, m (0 < m <= 1000).",
     ),
+    no_return_range: float = typer.Option(
+        0.0,
+        "--no-return-range",
+        parser=number("--no-return-range", 0, 1000, unit=" m"),
+        help="Trace free space this far along beams without a return, m (0: none; a run's "
+        "bag: the lidar's max_range reproduces the run's SLAM).",
+    ),
 ) -> None:
-    """Run the grid SLAM on a real laser log: trajectory.tum, map.yaml/pgm, metrics.json."""
+    """Run the grid SLAM on real laser logs, each at its own r and T: trajectory.tum,
+    map.yaml/pgm, metrics.json (one log: in OUT; several or --merge: in OUT/<stem>/, with
+    OUT/replay.json); --merge fuses the maps into OUT/merge/ (the first log's map is the
+    reference), --truth scores that merge."""
+    from fleetslam.scenarios.log_merge import MERGE_FOLDER, replay_logs
     from fleetslam.scenarios.progress import replay_progress
-    from fleetslam.slam.replay import replay_log
 
     if backend not in ("graph", "none"):
         fail(f"--backend is 'graph' or 'none', got {backend!r}")
-    with reported(), new_out_dir(out), replay_progress(log.name) as update:
-        res = replay_log(log, r=r, T=T, relations=relations, out_dir=out, backend=backend,
-                         max_range=max_range, progress=update)  # fmt: skip
-    m = res.metrics
-    typer.echo(
-        f"scans used {m['scans_used']}, map {m['map_shape'][0]} x {m['map_shape'][1]}, "
-        f"{m['slam_seconds']:.1f} s, {m['loop_closures']} loop closures, "
-        f"{m['skipped_lines']} malformed lines skipped"
-    )
-    if res.relations is not None:
-        s = res.relations
-        typer.echo(
-            f"relations used {s.used}: {s.trans_mean:.4f} +- {s.trans_std:.4f} m, "
-            f"{s.rot_mean_deg:.3f} +- {s.rot_std_deg:.3f} deg"
+    try:
+        with reported(), new_out_dir(out):
+            res = replay_logs(
+                logs,
+                out,
+                r=r,
+                T=T,
+                relations=_relations_list(relations, logs),
+                merge=merge,
+                truth=truth,
+                prior=prior,
+                backend=backend,
+                max_range=max_range,
+                no_return_range=no_return_range,
+                scan_topic=scan_topic,
+                odom_topic=odom_topic,
+                progress=replay_progress,
+            )
+    except KeyboardInterrupt as e:
+        if len(logs) == 1 and not merge:
+            raise
+        how = "SIGTERM" if exit_code_of(e) == 143 else "Ctrl-C"
+        fail(
+            f"interrupted by {how}: the logs mapped so far are kept in {out} "
+            f"(listed in {out / 'replay.json'})",
+            exit_code_of(e),
         )
+    several = len(res.logs) > 1 or res.merge is not None
+    for run in res.logs:
+        lines = _replay_summary(run.result.metrics, run.result.relations)
+        for line in lines:
+            typer.echo(f"{run.stem}: {line}" if several else line)
+    if res.merge is not None:
+        m, folder = res.merge, out / MERGE_FOLDER
+        merged = ", ".join(m.merged)
+        typer.echo(f"merged {len(m.merged)}/{len(m.maps)} maps ({merged}) into {folder}")
+        for p in m.maps:
+            if not p.merged:
+                typer.echo(f"  {p.name}: not merged: {p.reason}")
+    if res.scores is not None:
+        sc = res.scores
+        typer.echo(
+            f"against {truth}: {sc['successes']}/{sc['total']} maps within the success rule "
+            f"({sc['success_rule']['rule']})"
+        )
+        for stem, s in sc["maps"].items():
+            if s["reference"]:
+                continue
+            if s["merged"]:
+                verdict = "success" if s["success"] else "FAILED"
+                typer.echo(
+                    f"  {stem}: {s['translation_error_m']:.3f} m, "
+                    f"{s['rotation_error_deg']:.2f} deg: {verdict}"
+                )
+            else:
+                typer.echo(f"  {stem}: not merged")
     typer.echo(f"wrote {out}")
 
 
@@ -294,6 +411,83 @@ def dataset_heterogeneous(
     typer.echo(f"{len(res.rows)} maps, {len(res.failures)} failed; wrote {out}")
 
 
+@dataset_app.command("split")
+def dataset_split(
+    log: Path = typer.Argument(..., help="A log (any format 'fleetslam replay' reads)."),
+    parts: int = typer.Option(
+        ...,
+        "--parts",
+        parser=integer("--parts", 1, 10_000),
+        help="Number of parts: consecutive windows of equal numbers of scans (1..10000).",
+    ),
+    out: Path = typer.Option(..., "--out", help="Output folder for <stem>_part<k>.log."),
+    overlap: float = typer.Option(
+        0.0,
+        "--overlap",
+        parser=number("--overlap", 0, 1e6, unit=" s"),
+        help="Seconds each part shares with the one before (0..1e6).",
+    ),
+    max_scans: int = typer.Option(
+        None,
+        "--max-scans",
+        parser=integer("--max-scans", 1, 10**9),
+        help="Keep only the log's first scans.",
+    ),
+    until: float = typer.Option(
+        None,
+        "--until",
+        parser=number("--until", 0, 1e9, lo_open=True, unit=" s"),
+        help="Keep only the scans up to this many seconds after the first.",
+    ),
+    reference: str = typer.Option(
+        "auto",
+        "--reference",
+        help="Write truth.json from the log's odometry: 'odometry', 'none', or 'auto' "
+        "(odometry when the log's name says corrected or .gfs).",
+    ),
+    relations: Path = typer.Option(
+        None, "--relations", help="Kuemmerle relations file: each part gets its own."
+    ),
+    rate: float = typer.Option(
+        None,
+        "--rate",
+        parser=number("--rate", 0, 1e6, lo_open=True, unit=" Hz"),
+        help="Re-stamp the scans at this rate (for logs whose stamps do not advance).",
+    ),
+    scan_topic: str = typer.Option("/scan", "--scan-topic", help="A bag's LaserScan topic."),
+    odom_topic: str = typer.Option("/odom", "--odom-topic", help="A bag's odometry topic."),
+) -> None:
+    """Cut a log into the CARMEN logs of N robots, each re-based to start at the origin, and
+    write truth.json (each part's frame in the first part's) when the odometry is a reference."""
+    from fleetslam.slam.log_split import split_log
+
+    with reported(), new_out_dir(out):
+        res = split_log(
+            log,
+            parts,
+            out,
+            overlap=overlap,
+            max_scans=max_scans,
+            until=until,
+            reference=reference,
+            relations=relations,
+            rate=rate,
+            scan_topic=scan_topic,
+            odom_topic=odom_topic,
+        )
+    kept = f"{res.scans_kept} of {res.scans_in_log} scans"
+    restamped = f", re-stamped at {rate:g} Hz" if res.restamped else ""
+    typer.echo(f"{log.name}: {kept} into {len(res.parts)} parts{restamped}")
+    for part in res.parts:
+        rel = f", {part.relations_count} relations" if relations is not None else ""
+        typer.echo(
+            f"  {part.path.name}: scans {part.first}..{part.last} ({part.scans}), "
+            f"stamps {part.first_stamp}..{part.last_stamp}{rel}"
+        )
+    typer.echo(f"{res.reference_note}" + (f": {res.truth}" if res.truth is not None else ""))
+    typer.echo(f"wrote {out}")
+
+
 # --- merge (merge) --------------------------------------------------------------------------
 
 
@@ -325,9 +519,17 @@ def merge_command(
     seed: int = typer.Option(
         0, parser=integer("--seed", 0, MAX_SEED), help="random seed of the robust estimation"
     ),
+    prior: Path = typer.Option(
+        None,
+        "--prior",
+        help="PRIORS.yaml: map name -> {x, y, theta (or theta_deg), sigma_xy, sigma_theta "
+        "(or sigma_theta_deg)}, each map frame's rough pose in the reference's frame (metres, "
+        "radians): searched near first, never accepted without verification",
+    ),
 ) -> None:
     """Merge occupancy maps into the first map's frame; writes the fused map and merge.json."""
-    from fleetslam.merge.pipeline import merge_files
+    from fleetslam.merge.pipeline import map_names, merge_files
+    from fleetslam.merge.prior import read_priors
     from fleetslam.scenarios.schema import key_values, merge_settings
 
     named = dict(detector=detector, descriptor=descriptor, estimator=estimator, model=model)
@@ -335,13 +537,16 @@ def merge_command(
         # every option is checked here, before the output folder exists or a map is read
         given = {k: v for k, v in named.items() if v is not None} | key_values(option)
         options = merge_settings(method, topology, resolution, given)
+        priors = None if prior is None else read_priors(prior, map_names(maps))
         with new_out_dir(Path(out)):
-            result = merge_files(maps, out, seed=seed, options=options)
+            result = merge_files(maps, out, seed=seed, options=options, priors=priors)
     merged = ", ".join(result.merged)
     typer.echo(f"merged {len(result.merged)}/{len(result.maps)} maps ({merged}) into {out}")
     for m in result.maps:
         if not m.merged:
             typer.echo(f"  {m.name}: not merged: {m.reason}")
+        if m.prior is not None and m.prior.agrees is False:
+            typer.echo(f"  {m.name}: {m.prior.reason}")
 
 
 # --- plan (planning) ------------------------------------------------------------------------

@@ -16,12 +16,21 @@ topology. Still deterministic: the merges run one after another in one process, 
 reused depends only on the maps' contents, and each merge draws from its own seed.
 ``merge: {incremental: false}`` merges from scratch every time, as before (the benchmark's
 "before").
+
+Starting poses as a prior (issue 14, ``merge: {prior: {sigma_xy, sigma_theta_deg}}``): each
+merge is given every car's true start pose relative to the reference car's (the maps' frames
+are the cars' start poses) plus a Gaussian error of those sigmas, drawn once per car from the
+scenario seed and the car's name: a rough operator estimate, the same for the whole run
+(``start_priors``). The priors used go to merge.json (``priors`` and each map's ``prior``) and
+to metrics.json.
 """
 
 from __future__ import annotations
 
+import math
 import signal
 import time
+import zlib
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from multiprocessing.pool import AsyncResult, Pool
@@ -31,18 +40,47 @@ import numpy as np
 from fleetslam.merge.feature import FEATURE_CACHE
 from fleetslam.merge.options import MergeOptions
 from fleetslam.merge.pipeline import Merger
+from fleetslam.merge.prior import MapPrior
 from fleetslam.merge.relocalization import relocalize
 from fleetslam.merge.result import MergeResult
 from fleetslam.scenarios.robot import RobotRun
-from fleetslam.scenarios.schema import MergeSpec
+from fleetslam.scenarios.schema import MergePriorSpec, MergeSpec
+from fleetslam.slam import se2
 from fleetslam.slam.occupancy_map import OccupancyMap
+
+PRIOR_STREAM = 14  # the random stream of the start-pose priors (issue 14), beside the seed
 
 
 def merge_options(spec: MergeSpec) -> dict:
     """The MergeStage options of the scenario's merge entry: ``options``, the typed
     ``merge.options.MergeOptions`` (pair method, its options, topology, resolution) checked
-    when the scenario loaded, and ``incremental`` (keep the merger's caches across merges)."""
-    return dict(options=spec.merge_options(), incremental=spec.incremental)
+    when the scenario loaded, ``incremental`` (keep the merger's caches across merges) and
+    ``prior`` (the MergePriorSpec of the start-pose priors, or None)."""
+    return dict(options=spec.merge_options(), incremental=spec.incremental, prior=spec.prior)
+
+
+def start_prior_noise(seed: int, name: str, spec: MergePriorSpec) -> np.ndarray:
+    """The error (x, y metres, theta radians) of car ``name``'s start-pose prior: Gaussian with
+    ``spec``'s sigmas, from a stream of its own (the scenario ``seed``, PRIOR_STREAM and the
+    name's CRC-32), so it does not depend on the other cars or on when the car is merged."""
+    rng = np.random.default_rng([seed, PRIOR_STREAM, zlib.crc32(name.encode())])
+    sigma = np.array([spec.sigma_xy, spec.sigma_xy, math.radians(spec.sigma_theta_deg)])
+    return rng.normal(0.0, sigma)
+
+
+def start_priors(robots: list[RobotRun], seed: int, spec: MergePriorSpec) -> dict[str, MapPrior]:
+    """The merge priors of ``robots``' maps in the first one's frame (the reference): each
+    car's true start pose relative to the reference car's, plus ``start_prior_noise``, with
+    ``spec``'s sigmas. The reference has none: its frame is the frame of the others."""
+    reference, out = robots[0], {}
+    sigma_theta = math.radians(spec.sigma_theta_deg)
+    for robot in robots[1:]:
+        x, y, theta = se2.relative(reference.start_pose, robot.start_pose)
+        nx, ny, nt = start_prior_noise(seed, robot.name, spec)
+        heading = float(se2.wrap_angle(theta + nt))
+        noisy = (float(x + nx), float(y + ny), heading)
+        out[robot.name] = MapPrior(*noisy, spec.sigma_xy, sigma_theta)
+    return out
 
 
 @dataclass
@@ -67,17 +105,23 @@ class RunMerger:
         self.options, self.incremental = options, incremental
         self.merger = Merger(options)  # replaced by a fresh one each merge unless incremental
 
-    def merge(self, grids: list[OccupancyMap], names: list[str], seed: list[int]) -> MergeReport:
-        """Merge the cars' maps with a generator seeded by ``seed``."""
+    def merge(
+        self,
+        grids: list[OccupancyMap],
+        names: list[str],
+        seed: list[int],
+        priors: dict[str, MapPrior] | None = None,
+    ) -> MergeReport:
+        """Merge the cars' maps with a generator seeded by ``seed`` and the maps' ``priors``."""
         t0 = time.process_time()
         rng = np.random.default_rng(seed)
         m = self.merger if self.incremental else Merger(self.options)
         before = (m.pairs_matched, m.pairs_reused, m.pair_seconds)
         if self.incremental:
-            result = m.merge(grids, names, rng=rng)
+            result = m.merge(grids, names, rng=rng, priors=priors)
         else:
             with FEATURE_CACHE.disabled():  # as before issue 13: every image extracted afresh
-                result = m.merge(grids, names, rng=rng)
+                result = m.merge(grids, names, rng=rng, priors=priors)
         return MergeReport(
             result,
             time.process_time() - t0,
@@ -106,10 +150,12 @@ def _ignore_interrupts() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def merge_job(grids: list[OccupancyMap], names: list[str], seed: list[int]) -> MergeReport:
+def merge_job(
+    grids: list[OccupancyMap], names: list[str], seed: list[int], priors: dict | None = None
+) -> MergeReport:
     """One merge in the merger's process: a function of its inputs and of the maps merged
     before in this run (what the process's caches hold)."""
-    return _RUN_MERGER.merge(grids, names, seed)
+    return _RUN_MERGER.merge(grids, names, seed, priors)
 
 
 @dataclass
@@ -117,7 +163,7 @@ class MergeStage:
     """Merges the maps the cars sent, in its own process, and keeps the latest result.
     ``submit`` starts a merge; ``collect`` takes the one started before."""
 
-    options: dict  # merge_options(): the MergeOptions and incremental
+    options: dict  # merge_options(): the MergeOptions, incremental and prior
     seed: int
     result: MergeResult | None = None
     reference: RobotRun | None = None
@@ -129,6 +175,7 @@ class MergeStage:
     cpu_seconds: float = 0.0  # CPU seconds of the merger's process in the merges
     pairs_matched: int = 0
     pairs_reused: int = 0
+    priors: dict = field(default_factory=dict)  # the start-pose priors of the latest merge
     pending: tuple[list, AsyncResult] | None = None
     pool: Pool | None = None
 
@@ -149,7 +196,9 @@ class MergeStage:
         grids, names = [g for _, g in maps], [r.name for r, _ in maps]
         seed = [self.seed, self.submitted]  # one stream per merge, whatever the timing
         self.submitted += 1
-        job = self.pool.apply_async(merge_job, (grids, names, seed))
+        spec = self.options.get("prior")
+        priors = None if spec is None else start_priors([r for r, _ in maps], self.seed, spec)
+        job = self.pool.apply_async(merge_job, (grids, names, seed, priors))
         self.pending = (maps, job)
 
     def collect(self) -> MergeResult | None:
@@ -165,6 +214,7 @@ class MergeStage:
         # the graph may fuse in another car's frame when a larger component leaves maps[0] out
         reference = next(robot for robot, _ in maps if robot.name == result.reference)
         self.result, self.reference, self.merges = result, reference, self.merges + 1
+        self.priors = dict(result.priors)
         self.inputs = {robot.name: grid for robot, grid in maps}
         self.seconds += report.pair_seconds
         self.cpu_seconds += report.cpu_seconds
@@ -214,13 +264,20 @@ class MergeStage:
         """What the merger itself knows for the ``merge`` entry of metrics.json: besides the
         placements, ``pairs_matched`` (pair-method calls over the run), ``pairs_reused`` (pair
         results taken from the merger's caches), ``merge_cpu_seconds`` (CPU seconds of the
-        merger's process in its merges) and ``merge_seconds`` (the matched pairs' seconds)."""
+        merger's process in its merges) and ``merge_seconds`` (the matched pairs' seconds); with
+        start-pose priors, ``priors`` (those of the latest merge, in its reference's frame:
+        metres, radians) and ``prior_checks`` (each map's prior against its placement)."""
         work = {
             "incremental": bool(self.options.get("incremental", True)),
             "pairs_matched": self.pairs_matched,
             "pairs_reused": self.pairs_reused,
             "merge_cpu_seconds": self.cpu_seconds,
         }
+        if self.options.get("prior") is not None:
+            work["priors"] = {name: p.as_dict() for name, p in self.priors.items()}
+            if self.result is not None:
+                checks = {m.name: m.prior.to_json() for m in self.result.maps if m.prior}
+                work["prior_checks"] = checks
         if self.result is None:
             return {"method": method, "merges": 0, "merged": [], "unmerged": [], **work}
         return {

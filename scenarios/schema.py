@@ -202,6 +202,16 @@ class RobotSpec(Strict):
         return self
 
 
+class MergePriorSpec(Strict):
+    """Starting poses as a merge prior (issue 14): the run gives the merger each car's true
+    start pose relative to the reference car's, perturbed by Gaussian noise of ``sigma_xy``
+    metres per axis and ``sigma_theta_deg`` degrees (seeded by the scenario seed), as an
+    operator's rough estimate with those 1-sigma uncertainties (merge.prior.MapPrior)."""
+
+    sigma_xy: float = Field(0.5, gt=0, le=100.0)  # m
+    sigma_theta_deg: float = Field(10.0, gt=0, le=180.0)  # degrees
+
+
 class MergeSpec(Strict):
     """The central merger (merge.pipeline.MergeOptions): every ``every`` simulated seconds it
     registers the cars' maps pairwise with the pair ``method`` (a registered name,
@@ -211,7 +221,8 @@ class MergeSpec(Strict):
     method, ``options`` any further options of the pair method (merge.feature.FeatureOptions,
     merge.histogram.HistogramOptions, ...): an option the method does not take is refused
     with "did you mean". ``method: graph`` is read as the deprecated spelling of
-    ``method: feature, topology: graph``."""
+    ``method: feature, topology: graph``. ``prior``: the cars' start poses, with noise, as a
+    merge prior (``MergePriorSpec``; none by default)."""
 
     method: str = "feature"
     topology: str = "auto"
@@ -223,6 +234,7 @@ class MergeSpec(Strict):
     options: dict[str, Any] = Field(default_factory=dict)
     resolution: float | None = Field(None, ge=0.005, le=5.0)  # m/cell of the global map
     incremental: bool = True  # keep the merger's caches across merges (false: merge from scratch)
+    prior: MergePriorSpec | None = None  # noisy true start poses as a merge prior (issue 14)
 
     @model_validator(mode="before")
     @classmethod
