@@ -160,7 +160,7 @@ class VerificationSettings:
 
 
 # Submap cells of a back end not told the robot's r. Following r (rather than 0.05 m whatever
-# r is) was measured on the benchmarks/bench_slam.py drives (160 s, seeds 0 and 1, office and loop,
+# r is) was measured on the benchmarks/slam.py drives (160 s, seeds 0 and 1, office and loop,
 # r = 10 and 25): ATE 0.0588 -> 0.0495 m and map IoU 0.767 -> 0.784 on average, better in 6 of
 # the 8 runs (worse: r = 10 office seed 0, 0.069 -> 0.102 m; r = 25 office seed 1, 0.028 ->
 # 0.036 m). At r = 20 the two are the same number, so the Intel result is unchanged.

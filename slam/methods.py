@@ -27,16 +27,26 @@ PROTOCOL = ("add_scan", "map", "trajectory")
 
 class GridSlamMethod:
     """The built-in grid SLAM (slam.grid_slam) behind the SLAM-method protocol; ``backend`` is
-    'graph' (pose graph with loop closure) or 'none' (front end alone)."""
+    'graph' (pose graph with loop closure) or 'none' (front end alone). ``join_surfaces`` and
+    ``odom_prior`` switch on the long-corridor front-end options (GridSlam's
+    ``join_surfaces`` and ``odom_sigma=ODOM_SIGMA``)."""
 
     def __init__(self, r: float, T: float, sensor_offset=(0.0, 0.0, 0.0),
-                 max_range: float = 12.0, backend: str = "graph"):  # fmt: skip
-        from fleetslam.slam.grid_slam import (
-            make_grid_slam,  # numba kernels: only when a car uses it
+                 max_range: float = 12.0, backend: str = "graph",
+                 join_surfaces: bool = False, odom_prior: bool = False):  # fmt: skip
+        from fleetslam.slam.grid_slam import (  # numba kernels: only when a car uses it
+            ODOM_SIGMA,
+            make_grid_slam,
         )
 
         self.slam = make_grid_slam(
-            r, T, backend=backend, sensor_offset=tuple(sensor_offset), max_range=max_range
+            r,
+            T,
+            backend=backend,
+            sensor_offset=tuple(sensor_offset),
+            max_range=max_range,
+            join_surfaces=bool(join_surfaces),
+            odom_sigma=ODOM_SIGMA if odom_prior else None,
         )
 
     def add_scan(self, stamp: float, scan, odometry) -> bool:

@@ -72,6 +72,20 @@ def test_dead_reckoning_plugin_is_scored_like_the_builtin(tmp_path, dead_reckoni
     assert (tmp_path / "run" / "maps" / "q1.yaml").is_file()
 
 
+def test_the_builtin_grid_options_reach_its_front_end():
+    """The long-corridor options of README's 'Real robots' section, as a scenario gives them."""
+    from fleetslam.slam.grid_slam import ODOM_SIGMA
+    from fleetslam.slam.methods import SLAM_METHODS
+
+    grid = SLAM_METHODS.lookup("grid")
+    slam = grid.build("grid", 20, 2.5, {"join_surfaces": True, "odom_prior": True}).slam
+    assert slam.join_surfaces and slam.odom_sigma == ODOM_SIGMA
+    default = grid.build("grid", 20, 2.5, {}).slam
+    assert not default.join_surfaces and default.odom_sigma is None
+    with pytest.raises(FleetslamError, match="join_surfaces"):
+        grid.build("grid", 20, 2.5, {"join_surface": True})
+
+
 def test_a_registered_slam_method_is_found_by_name(tmp_path, dead_reckoning):
     from dead_reckoning_slam import DeadReckoning
 

@@ -1,15 +1,18 @@
-"""Grid SLAM benchmark: speed beside accuracy, before and after the incremental back end (issue 13).
+"""Grid SLAM benchmark: speed beside accuracy, on simulated drives and on every shared real log.
 
-    .venv/bin/python benchmarks/bench_slam.py [--out DIR] [--quick] [--skip-sim] [--skip-maps]
-        [--skip-intel] [--seeds N] [--repeats N]
+    .venv/bin/python benchmarks/slam.py [--out DIR] [--quick] [--skip-sim] [--skip-maps]
+        [--skip-intel] [--skip-real] [--skip-hospital] [--logs NAME ...] [--seeds N]
+        [--repeats N] [--hospital-seconds S]
 
-Every table has one row per back-end configuration, run interleaved in this one process:
+Every table has one row per configuration (``SETTINGS``), run interleaved in this one process:
 ``before`` (the batch Levenberg-Marquardt solver and the loop detection before issue 13,
 ``slam.backend.LEGACY_OPTIONS``), ``after`` (the defaults: iSAM2 and the budgeted, ranked
-candidate search with cached submaps) and ``none`` (the front end alone). CPU ms per scan is
-process CPU time (``time.process_time``) per used scan, front end + back end, closures
-amortised, measured from the second scan fed to the last; with ``--repeats`` > 1 the
-configurations alternate and the median is printed.
+candidate search with cached submaps), ``none`` (the front end alone), and the defaults with
+issue 14's opt-in front-end options: ``join`` (``join_surfaces``: match against the recent key
+scans' surfaces), ``odom`` (``odom_sigma``: matches fused with the odometry's prediction) and
+both. CPU ms per scan is process CPU time (``time.process_time``) per used scan, front end +
+back end, closures amortised, measured from the second scan fed to the last; with
+``--repeats`` > 1 the configurations alternate and the median is printed.
 
 1. Simulation (office, loop; r = 20, T = 2.5, 800 beams, default noise; seeds 0 and 1, or
    ``--seeds``: single drives differ by more than the configurations do): CPU ms per scan
@@ -24,6 +27,13 @@ configurations alternate and the median is printed.
    alignment) of the trajectory from the log's own poses, which a wrong closure inflates; maps
    written as PGM (map_server) and PNG to DIR/maps (default DIR /tmp/fleetslam-bench/slam).
    CSAIL is left out: its 406 scans share 2 stamps, and replay_log needs a finite T.
+4. Every shared real log with relations (the Intel 910-scan CARMEN log, the full Intel bag of
+   13,631 scans, the Freiburg 079 bag of 4,934; every scan, r = 20) in the default and the
+   three opt-in configurations: relations error, CPU ms per scan, closures, rejected matches,
+   map size; Cartographer's published figures beside them. The bags take minutes.
+5. The hospital stand-in (issue 14): ``sim.floorplans.hospital``, 140 x 50 m of 2.5 m
+   corridors with blank stretches of 16-25 m, an 80 m lidar of 360 beams, 1.5 m/s round the
+   385 m figure of eight; ATE as in 1, per configuration.
 Timings are on a shared machine: compare rows of one run, not runs.
 """
 
@@ -40,7 +50,7 @@ import numpy as np
 from fleetslam.slam import se2
 from fleetslam.slam.backend import LEGACY_OPTIONS
 from fleetslam.slam.evaluation import ate_rmse, map_iou
-from fleetslam.slam.grid_slam import make_grid_slam
+from fleetslam.slam.grid_slam import ODOM_SIGMA, make_grid_slam
 from fleetslam.slam.logs import read_log
 from fleetslam.slam.replay import replay_log
 
@@ -49,23 +59,39 @@ INTEL = DATA / "carmen" / "intel-raw-odometry.log"
 INTEL_RELATIONS = DATA / "relations" / "intel.relations"
 GMAPPING = "0.036 +- 0.027 m / 0.42 +- 0.46 deg (90-relation subset, SOURCES.md)"
 CARTOGRAPHER = "0.0229 +- 0.0239 m / 0.453 +- 1.335 deg (full log, Hess et al. 2016)"
-# back-end configuration -> the ``backend`` argument of make_grid_slam / replay_log
-CONFIGS = {"before": dict(LEGACY_OPTIONS), "after": "graph", "none": "none"}
+FR079_CARTOGRAPHER = "0.0452 +- 0.0354 m / 0.538 +- 0.718 deg (Hess et al. 2016)"
+# configuration -> keyword arguments of make_grid_slam / replay_log: the back end before and
+# after issue 13, the front end alone, and the defaults with issue 14's opt-in front-end options
+SETTINGS = {
+    "before": dict(backend=dict(LEGACY_OPTIONS)),
+    "after": dict(backend="graph"),
+    "none": dict(backend="none"),
+    "join": dict(backend="graph", join_surfaces=True),
+    "odom": dict(backend="graph", odom_sigma=ODOM_SIGMA),
+    "join+odom": dict(backend="graph", join_surfaces=True, odom_sigma=ODOM_SIGMA),
+}
+VARIANTS = ["after", "join", "odom", "join+odom"]  # issue 14's comparison, "after" the default
 
 
-def simulate(plan: str, seed: int, duration: float, config: str, r: float = 20, T: float = 2.5):
-    """Drive one QCar round ``plan`` and run GridSlam on its scans; returns a result row."""
+def simulate(
+    plan: str, seed: int, duration: float, config: str, r: float = 20, T: float = 2.5,
+    lidar: dict | None = None, speed: float = 0.8, dt: float = 0.01,
+):  # fmt: skip
+    """Drive one QCar round ``plan`` at ``speed`` m/s (physics step ``dt`` s) with a lidar of
+    ``lidar`` (LidarParams fields; default the RPLIDAR-A2) and run GridSlam on its scans (its
+    max_range the lidar's); returns a result row."""
     from fleetslam.sim.drivers import PurePursuit
     from fleetslam.sim.floorplans import ROUTES, START_POSES, floorplan_walls, rotate_route
     from fleetslam.sim.lidar import LidarParams
     from fleetslam.sim.qcar import QCarParams
     from fleetslam.sim.world import Simulation
 
-    sim = Simulation(floorplan_walls(plan), 0.01, np.random.default_rng(seed))
+    sim = Simulation(floorplan_walls(plan), dt, np.random.default_rng(seed))
     start = np.array(START_POSES[plan][0])
     route = rotate_route(ROUTES[plan], start)
-    sim.add_car("car", start, QCarParams(), LidarParams(), PurePursuit(route, 0.8, loop=True))
-    slam = make_grid_slam(r, T, backend=CONFIGS[config])
+    params = LidarParams(**(lidar or {}))
+    sim.add_car("car", start, QCarParams(), params, PurePursuit(route, speed, loop=True))
+    slam = make_grid_slam(r, T, max_range=params.max_range, **SETTINGS[config])
     cpu, truth = 0.0, {}
     while sim.t < duration:
         for f in sim.step():
@@ -98,8 +124,9 @@ def simulate(plan: str, seed: int, duration: float, config: str, r: float = 20, 
     }
 
 
-def replay(path: Path, config: str, T: float, relations=None, out_dir=None):
-    """Replay a log in ``config``; returns (ReplayResult, CPU ms per used scan)."""
+def replay(path: Path, config: str, T: float, relations=None, out_dir=None, **options):
+    """Replay a log in ``config`` (``options``: more replay_log arguments); returns
+    (ReplayResult, CPU ms per used scan)."""
     marks = {}
 
     def progress(done: int, total: int) -> None:
@@ -107,8 +134,8 @@ def replay(path: Path, config: str, T: float, relations=None, out_dir=None):
             marks[done == total] = time.process_time()
 
     res = replay_log(
-        path, r=20, T=T, relations=relations, out_dir=out_dir, backend=CONFIGS[config],
-        progress=progress,
+        path, r=20, T=T, relations=relations, out_dir=out_dir, progress=progress,
+        **SETTINGS[config], **options,
     )  # fmt: skip
     cpu = marks[True] - marks[False]
     return res, 1e3 * cpu / max(res.slam.scans_used - 1, 1)
@@ -129,7 +156,7 @@ def warm_up() -> None:
     replay in each configuration, long enough for loop closures."""
     if INTEL.is_file():
         for config in ("before", "after"):
-            replay_log(INTEL, r=20, T=1000, backend=CONFIGS[config], max_scans=250)
+            replay_log(INTEL, r=20, T=1000, max_scans=250, **SETTINGS[config])
 
 
 def interleaved(run, configs: list[str], repeats: int) -> dict[str, list]:
@@ -188,6 +215,75 @@ def intel_table(args) -> None:
     print(f"  GMapping:     {GMAPPING}\n  Cartographer: {CARTOGRAPHER}")
 
 
+def relations_row(name: str, config: str, res, ms: float) -> dict:
+    """A table row of a replay scored against relations."""
+    s, m = res.relations, res.metrics
+    return {
+        "log": name,
+        "config": config,
+        "Ns": m["scans_used"],
+        "relations": s.used,
+        "trans m": f"{s.trans_mean:.4f} +- {s.trans_std:.4f}",
+        "rot deg": f"{s.rot_mean_deg:.3f} +- {s.rot_std_deg:.3f}",
+        "cpu ms/scan": ms,
+        "loops": m["loop_closures"],
+        "rejected": m["matches_rejected"],
+        "map cells": "x".join(map(str, m["map_shape"])),
+    }
+
+
+# every shared real log with reference relations: (name, log, relations, Cartographer's figure)
+REAL_LOGS = [
+    ("intel-910", "carmen/intel-raw-odometry.log", "intel", CARTOGRAPHER),
+    ("intel-bag", "bags/intel.sort.bag", "intel", CARTOGRAPHER),
+    ("fr079-bag", "bags/fr079.sort.bag", "fr079", FR079_CARTOGRAPHER),
+]
+
+
+def real_logs_table(args) -> None:
+    """Issue 14: every shared real log with relations, every scan (T = 1000), r = 20, in the
+    default configuration and with each opt-in front-end option."""
+    rows, refs = [], {}
+    for name, rel, relations, reference in REAL_LOGS:
+        path = DATA / rel
+        if not path.is_file() or (args.logs and name not in args.logs):
+            continue
+        refs[name] = reference
+
+        def run(config, path=path, name=name, relations=relations):
+            out = args.out / "real" / f"{name}-{config}"
+            res, ms = replay(path, config, 1000, DATA / "relations" / f"{relations}.relations", out)
+            return relations_row(name, config, res, ms)
+
+        runs = interleaved(run, VARIANTS, args.repeats)
+        rows += [median_row(r, "cpu ms/scan") for r in runs.values()]
+    if rows:
+        print_table(rows, "real logs with relations (every scan, r = 20; Kuemmerle et al. 2009)")
+        for name, reference in refs.items():
+            print(f"  {name} Cartographer: {reference}")
+
+
+def hospital_table(args, seeds: list[int]) -> None:
+    """Issue 14's stand-in for the hospital log: the long-corridor floor plan, an 80 m lidar
+    of 360 beams, 1.5 m/s round the 385 m figure of eight, every variant."""
+    lidar = dict(beams=360, max_range=80.0, range_noise=0.005)
+    rows = []
+    for seed in seeds:
+        runs = interleaved(
+            lambda c, s=seed: simulate(
+                "hospital", s, args.hospital_seconds, c, lidar=lidar, speed=1.5, dt=0.02
+            ),
+            VARIANTS,
+            args.repeats,
+        )
+        rows += [median_row(r, "cpu ms/scan") for r in runs.values()]
+    print_table(
+        rows,
+        f"hospital stand-in: r = 20, T = 2.5, 360 beams to 80 m, {args.hospital_seconds:.0f} s"
+        " at 1.5 m/s",
+    )
+
+
 def deviation(res, path: Path) -> float:
     """RMSE (m, after SE2 alignment) of the trajectory from the log's own poses."""
     odom = {rec.stamp_text: rec.odom for rec in read_scans(path)}
@@ -218,7 +314,7 @@ def maps_table(args) -> None:
                 "dev m": deviation(res, path) if corrected else float("nan"), "png": str(png),
             }  # fmt: skip
 
-        runs = interleaved(run, ["before", "after"], args.repeats)
+        runs = interleaved(run, ["before", "after", "join"], args.repeats)
         rows += [median_row(r, "cpu ms/scan") for r in runs.values()]
     if rows:
         print_table(rows, f"maps (r = 20) written to {args.out / 'maps'}")
@@ -231,6 +327,10 @@ def main() -> None:
     ap.add_argument("--skip-sim", action="store_true")
     ap.add_argument("--skip-maps", action="store_true")
     ap.add_argument("--skip-intel", action="store_true")
+    ap.add_argument("--skip-real", action="store_true", help="no real-log variants (issue 14)")
+    ap.add_argument("--skip-hospital", action="store_true")
+    ap.add_argument("--logs", nargs="*", help="real logs to run (default all): intel-910 ...")
+    ap.add_argument("--hospital-seconds", type=float, default=260.0)
     ap.add_argument("--repeats", type=int, default=1, help="interleaved runs per configuration")
     ap.add_argument("--seeds", type=int, default=None, help="simulated drives per plan")
     args = ap.parse_args()
@@ -254,6 +354,10 @@ def main() -> None:
         intel_table(args)
     if not args.skip_maps:
         maps_table(args)
+    if not args.skip_real:
+        real_logs_table(args)
+    if not args.skip_hospital:
+        hospital_table(args, seeds)
 
 
 if __name__ == "__main__":
