@@ -18,7 +18,10 @@ it), merged/total (the reference included), the translation (m, at the map's cen
 rotation (deg) errors of each non-reference map in order ("-": not merged), success (the
 maps within 0.2 m and 1 deg, Hess et al. 2016 Table IV's true-positive rule, reference
 included), the merge's wall time and the replays' (sum over the parts; "-" where the maps are
-reused). ``--quick``: only each log's first 300 scans. Timings are on a shared machine.
+reused), and each part's SLAM ATE (m) against its own reference poses (the corrected log's,
+re-based): the truth is the transform between the parts' *start* poses, so a map whose SLAM
+drifted from the reference cannot be placed within the rule even by a perfect merger.
+``--quick``: only each log's first 300 scans. Timings are on a shared machine.
 """
 
 from __future__ import annotations
@@ -35,7 +38,9 @@ from fleetslam.merge.prior import MapPrior
 from fleetslam.merge.result import Similarity2D
 from fleetslam.scenarios.experiments.report import md_table
 from fleetslam.scenarios.log_merge import replay_logs, score_against_truth, truth_transforms
+from fleetslam.slam.evaluation import ate_rmse
 from fleetslam.slam.log_split import split_log
+from fleetslam.slam.logs import read_log
 from fleetslam.slam.se2 import wrap_angle
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -64,6 +69,7 @@ HEADER = [
     "success",
     "merge s",
     "replay s",
+    "slam ATE m",
 ]
 
 
@@ -102,14 +108,25 @@ def prior_checks(result) -> str:
     return "/".join("-" if m.prior is None else words[m.prior.agrees] for m in maps)
 
 
-def row(name, parts, kind, result, scores, merge_s, replay_s) -> list:
+def slam_ate(run) -> float:
+    """ATE RMSE (m) of a replayed part's SLAM trajectory against the reference poses its log
+    carries as odometry (a split corrected log), no alignment: both start at the origin."""
+    log = read_log(run.log)
+    reference = {rec.stamp_text: rec.odom for rec in log.scans}
+    estimate = run.result.slam.trajectory()[1]
+    truth = np.array([reference[s] for s in run.result.stamp_texts])
+    return ate_rmse(estimate, truth)
+
+
+def row(name, parts, kind, result, scores, merge_s, replay_s, ates="-") -> list:
     trans, rot = errors(scores)
     rs = "/".join(f"{r:g}" for r in RS[:parts])
     ts = "/".join(f"{t:g}" for t in TS[:parts])
     merged = f"{scores['merged']}/{scores['total']}"
     success = f"{scores['successes']}/{scores['total']}"
     checks = prior_checks(result) if kind != "none" else "-"
-    return [name, parts, rs, ts, kind, checks, merged, trans, rot, success, merge_s, replay_s]
+    return [name, parts, rs, ts, kind, checks, merged, trans, rot, success, merge_s, replay_s,
+            ates]  # fmt: skip
 
 
 def bench(name: str, parts: int, work: Path, quick: bool, seed: int) -> list[list]:
@@ -128,7 +145,8 @@ def bench(name: str, parts: int, work: Path, quick: bool, seed: int) -> list[lis
         truth=split.truth,
     )
     replay_s = sum(run.seconds for run in res.logs)
-    rows = [row(name, parts, "none", res.merge, res.scores, res.merge_seconds, replay_s)]
+    ates = "/".join(f"{slam_ate(run):.3f}" for run in res.logs)
+    rows = [row(name, parts, "none", res.merge, res.scores, res.merge_seconds, replay_s, ates)]
     truth = truth_transforms(split.truth, [run.stem for run in res.logs])
     maps = [run.folder / "map.yaml" for run in res.logs]
     rng = np.random.default_rng(seed)
