@@ -348,6 +348,10 @@ class PairCache:
             self._snapshot(na, ea)
             self._snapshot(nb, eb)
 
+    def matched_in(self, na: str, nb: str) -> int:
+        """The merge (counted by ``begin``) in which the pair's kept result was matched."""
+        return self._pairs[(na, nb)].merge
+
     def remove(self, name: str) -> None:
         """Forget every result with map ``name``."""
         self._pairs = {k: v for k, v in self._pairs.items() if name not in k}
@@ -473,10 +477,13 @@ class TopologyGraph:
     def pairs(self) -> list[PairResult]:
         """The pair result of every pair of present maps (a added before b), matching only those
         the cache cannot answer. First the results the cache keeps are taken and their edges
-        link the maps; then the pairs to match again are matched, in pair order, and their
-        edges link maps too; last the STALE ones (no edge, their maps grew), in pair order,
-        except those whose maps are linked through edges already: placement along the spanning
-        tree does not need them, so their old results stand."""
+        link the maps; then the new pairs and the edges to match again are matched, in pair
+        order, and their edges link maps too; then the non-edges to match again, the longest
+        unmatched first: a STALE one (its maps grew) is not matched while its maps are linked
+        through edges anyway (placement along the spanning tree does not need it), and a
+        non-edge of maps not linked to each other is held back once either map was matched
+        again with ``rule.partners`` maps in this merge (RematchRule). Results not matched
+        stand until a later merge."""
         names = self.names
         order = [(na, nb) for i, na in enumerate(names) for nb in names[i + 1 :]]
         priors = pair_priors(self.priors, self._reference(), order)
@@ -494,13 +501,22 @@ class TopologyGraph:
             else:
                 todo.append((na, nb, old, action))
         self.matched_last, self.reused_last, self.matched_pairs = 0, len(out), []
-        # the pairs that must be matched go first: their edges may link a STALE pair's maps
-        todo.sort(key=lambda t: t[3] == STALE)  # stable: pair order within each kind
+        # the pairs that must be matched go first: their edges may link a STALE pair's maps;
+        # the non-edges to match again last, the longest unmatched first (the budget's order)
+        todo.sort(key=lambda t: self._rematch_order(*t))
+        budget = self.cache.rule.partners if self.cache.rule is not None else None
+        spent = dict.fromkeys(names, 0)
         for na, nb, old, action in todo:
-            if action == STALE and linked[na] == linked[nb]:
-                out[na, nb] = old
+            again = old is not None and not is_edge(old, self.min_confidence)
+            over = budget is not None and max(spent[na], spent[nb]) >= budget
+            joined = linked[na] == linked[nb]
+            if (action == STALE and joined) or (again and not joined and over):
+                out[na, nb] = old  # placement does not need it now, or a later merge will
                 self.reused_last += 1
                 continue
+            if again and not joined:
+                spent[na] += 1
+                spent[nb] += 1
             ea, eb = self._maps[na], self._maps[nb]
             child = np.random.default_rng(self.rng.integers(0, 2**63 - 1))
             prior = priors.get((na, nb))
@@ -517,6 +533,13 @@ class TopologyGraph:
                 linked.union(na, nb)
         self.cache.prune()
         return [out[k] for k in order]
+
+    def _rematch_order(self, na: str, nb: str, old: PairResult | None, action: str) -> tuple:
+        """Sort key of a pair to match: new pairs and edges first, then the non-edges to match
+        again (STALE ones last), each kind the longest unmatched first, then in pair order."""
+        if old is None or is_edge(old, self.min_confidence):
+            return (0, 0)
+        return (1 + (action == STALE), self.cache.matched_in(na, nb))
 
     def merge(self) -> MergeResult:
         """Match what changed, build the graph, place the maps of the chosen component along the

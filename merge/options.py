@@ -43,6 +43,15 @@ class RematchRule:
       gained at least this share since the match: the thresholds above let a result lag its
       maps by up to a quarter; when the maps stop changing, the result is caught up, so a run
       ends with pairs matched on the maps' final content, as merging from scratch would.
+    * ``partners`` (None: no limit): a pair that is no edge, of two maps not linked through
+      edges, is matched again only while each of its maps was matched again with fewer than
+      this many maps in the merge, the longest unmatched pairs first; the rest wait for a
+      later merge. New pairs and edges are never held back. It bounds a merge's work by the
+      maps that changed instead of all pairs: in campus_12qcars (110 s) 2 cut the pair calls
+      from 257 to 166 and the merger's CPU by about 30 %, 11 of 12 cars merged either way
+      (10 of 11 placements identical, one 0.36 -> 0.50 m off); also skipping the non-edges
+      of linked maps that must be matched again cut them to 123 but moved four placements
+      by 0.03-0.15 m, so those are still matched.
 
     The defaults, from office_3qcars and warehouse_6qcars: between two merges (10-15 s) a car's
     known cells grow by 0-46 %, and 0-6 % of its walls move by more than a cell (cells
@@ -59,6 +68,7 @@ class RematchRule:
     refresh_growth: float = 0.25
     settle_growth: float = 0.02
     wall_change: float = 0.2
+    partners: int | None = 2
 
     def __post_init__(self):
         for name in ("growth", "refresh_growth", "settle_growth", "wall_change"):
@@ -66,6 +76,8 @@ class RematchRule:
         object.__setattr__(
             self, "min_new_cells", int(number(self.min_new_cells, "min_new_cells", 0))
         )
+        if self.partners is not None:
+            object.__setattr__(self, "partners", int(number(self.partners, "partners", 1)))
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,16 @@
 """Shared fixtures: the real data folder (tests that need it skip when it is absent)."""
 
 import os
+import signal
 from pathlib import Path
 
 import pytest
+
+# A suite started in the background by a non-interactive shell inherits SIGINT ignored, and so
+# would every run it starts (fleetslam keeps an ignored SIGINT ignored, as a background job
+# should): the Ctrl-C tests need it delivered, as in a terminal.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("FLEETSLAM_DATA", REPO.parent / "shared" / "data"))

@@ -160,7 +160,7 @@ def merge_once(oracle, cache, maps: dict) -> list[str]:
 
 def test_only_the_pairs_of_a_map_that_changed_enough_are_matched_again():
     oracle = Oracle(rejected=[("a", "d"), ("b", "d"), ("c", "d"), ("a", "c")])
-    rule = RematchRule(growth=0.25, min_new_cells=0, refresh_growth=1.0)
+    rule = RematchRule(growth=0.25, min_new_cells=0, refresh_growth=1.0, partners=None)
     cache = PairCache(rule)
     maps = {"a": room(20), "b": room(20), "c": room(20), "d": room(20)}
     assert len(merge_once(oracle, cache, maps)) == 6
@@ -176,11 +176,31 @@ def test_only_the_pairs_of_a_map_that_changed_enough_are_matched_again():
     maps["a"] = room(20, shift=3)  # a re-rendered (a loop closure moved its walls)
     assert merge_once(oracle, cache, maps) == ["ab", "ac", "ad"]
     # the default refreshes edges as often as it matches other pairs again
-    cache = PairCache(RematchRule(min_new_cells=0))
+    cache = PairCache(RematchRule(min_new_cells=0, partners=None))
     maps = {"a": room(20), "b": room(20), "c": room(20)}
     merge_once(oracle, cache, maps)
     maps["c"] = room(30)
     assert merge_once(oracle, cache, maps) == ["bc"]  # ac: linked through b
+
+
+def test_a_map_linked_to_nobody_is_matched_again_with_a_few_partners_per_merge():
+    """The partners budget: a growing map that no edge links is matched again with at most
+    ``partners`` maps per merge, the longest unmatched first, so all its pairs come round."""
+    oracle = Oracle(rejected=[(x, "e") for x in "abcd"])
+    cache = PairCache(RematchRule(min_new_cells=0, settle_growth=0.0, partners=2))
+    maps = {n: room(20, size=100) for n in "abcde"}
+    assert len(merge_once(oracle, cache, maps)) == 10  # new pairs are never held back
+    maps["e"] = room(30, size=100)
+    assert merge_once(oracle, cache, maps) == ["ae", "be"]
+    maps["e"] = room(45, size=100)  # ce, de: matched longest ago, first; ae, be wait
+    assert merge_once(oracle, cache, maps) == ["ce", "de"]
+    maps["e"] = room(60, size=100)
+    assert merge_once(oracle, cache, maps) == ["ae", "be"]
+    oracle.rejected.discard(frozenset("de"))  # d and e overlap now
+    maps["e"] = room(80, size=100)
+    assert merge_once(oracle, cache, maps) == ["ce", "de"]  # de an edge: e is linked
+    maps["e"] = room(100, size=100)  # an edge is refreshed whatever the budget
+    assert merge_once(oracle, cache, maps) == ["de"]  # the others: linked through it
 
 
 def test_a_map_that_settles_after_growing_has_its_pairs_matched_once_more():

@@ -34,7 +34,7 @@ def _crossings(p, q, walls):
 
 
 def test_registry_and_did_you_mean():
-    assert set(FLOORPLANS) == {"office", "warehouse", "loop", "maze", "campus"}
+    assert set(FLOORPLANS) == {"office", "warehouse", "loop", "maze", "campus", "hospital"}
     with pytest.raises(ValueError, match="did you mean 'office'"):
         floorplan_walls("ofice")
 
@@ -46,6 +46,8 @@ def test_plan_size_and_routes_clear_of_walls(name):
     xs, ys = walls[:, [0, 2]], walls[:, [1, 3]]
     if name == "campus":
         assert xs.max() - xs.min() == 60 and ys.max() - ys.min() == 40
+    elif name == "hospital":  # a building of long corridors, for the 80 m lidar
+        assert xs.max() - xs.min() == 140 and ys.max() - ys.min() == 50
     else:
         assert 15 <= xs.max() - xs.min() <= 31 and 13 <= ys.max() - ys.min() <= 21
     route = np.asarray(ROUTES[name])
