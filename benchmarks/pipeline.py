@@ -3,13 +3,16 @@ the time goes and how the merger's cost grows with the number of cars, before an
 fleet-scale work (issue 13), measured side by side in one run.
 
 Run: .venv/bin/python benchmarks/pipeline.py [--scenarios office_3qcars warehouse_6qcars
-         campus_12qcars campus_24qcars] [--configs before after] [--duration S] [--repeats N]
+         campus_12qcars campus_24qcars] [--configs before after no-budget] [--duration S]
+         [--repeats N]
          [--no-record]
 
 Configurations:
 - ``before``: the pipeline as it was: every merge a fresh topology graph, every car's SLAM in the
   main process, the batch pose-graph solver on every accepted closure.
 - ``after``: the defaults: the incremental merger, the cars' SLAM in worker processes, iSAM2.
+- ``no-budget``: ``after`` without the merger's partners budget (``merge.partners: null``: a map
+  no edge links is matched again with every other map whenever it grew).
 
 CPU seconds count the main process and every child process (the merger, the SLAM workers),
 measured with getrusage around each run (children are counted once reaped, at the run's end).
@@ -66,6 +69,8 @@ def measure(name: str, config: str, duration: float | None, record: bool) -> dic
     workers = None
     if config == "before":
         spec, workers = before(spec), 0
+    elif config == "no-budget" and spec.merge is not None:
+        spec = spec.model_copy(update={"merge": spec.merge.model_copy(update={"partners": None})})
     with tempfile.TemporaryDirectory() as out:
         cpu = cpu_seconds()
         metrics = run_scenario(spec, out, path.parent, record=record, slam_workers=workers).metrics
@@ -103,7 +108,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", nargs="+", default=DEFAULT_SCENARIOS)
     parser.add_argument("--configs", nargs="+", default=["before", "after"],
-                        choices=["before", "after"])  # fmt: skip
+                        choices=["before", "after", "no-budget"])  # fmt: skip
     parser.add_argument("--duration", type=float, default=None, help="override simulated s")
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--no-record", action="store_true", help="measure without recording")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import difflib
 import re
 from collections.abc import Mapping
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any
@@ -25,7 +26,7 @@ from pydantic import (
 )
 
 from fleetslam.merge.methods import options_of, pair_method_kind
-from fleetslam.merge.options import TOPOLOGIES, MergeOptions
+from fleetslam.merge.options import TOPOLOGIES, MergeOptions, RematchRule
 from fleetslam.sim.floorplans import FLOORPLANS
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.occupancy_map import check_grid_size
@@ -222,7 +223,9 @@ class MergeSpec(Strict):
     merge.histogram.HistogramOptions, ...): an option the method does not take is refused
     with "did you mean". ``method: graph`` is read as the deprecated spelling of
     ``method: feature, topology: graph``. ``prior``: the cars' start poses, with noise, as a
-    merge prior (``MergePriorSpec``; none by default)."""
+    merge prior (``MergePriorSpec``; none by default). ``partners``: a map not linked to the
+    others is matched again with at most this many maps per merge (merge.options.RematchRule;
+    null: with all of them)."""
 
     method: str = "feature"
     topology: str = "auto"
@@ -235,6 +238,7 @@ class MergeSpec(Strict):
     resolution: float | None = Field(None, ge=0.005, le=5.0)  # m/cell of the global map
     incremental: bool = True  # keep the merger's caches across merges (false: merge from scratch)
     prior: MergePriorSpec | None = None  # noisy true start poses as a merge prior (issue 14)
+    partners: int | None = Field(RematchRule().partners, ge=1, le=10_000)
 
     @model_validator(mode="before")
     @classmethod
@@ -274,7 +278,8 @@ class MergeSpec(Strict):
             model=self.model,
         )
         given = {k: v for k, v in named.items() if v is not None} | self.options
-        return merge_settings(self.method, self.topology, self.resolution, given)
+        options = merge_settings(self.method, self.topology, self.resolution, given)
+        return replace(options, rematch=RematchRule(partners=self.partners))
 
 
 class PlanSpec(Strict):

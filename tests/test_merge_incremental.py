@@ -246,3 +246,16 @@ def test_a_run_reports_the_merger_work(tmp_path):
     assert merge["pairs_matched"] >= 1 and merge["pairs_reused"] >= 0
     assert merge["pairs_matched"] + merge["pairs_reused"] >= merge["merges"]
     assert 0.0 < merge["merge_cpu_seconds"]
+
+
+def test_the_scenario_sets_the_partners_budget():
+    from fleetslam.scenarios.schema import MergeSpec
+    from fleetslam.slam.errors import FleetslamError
+
+    assert MergeSpec().merge_options().rematch == RematchRule()
+    assert MergeSpec(partners=None).merge_options().rematch.partners is None
+    assert MergeSpec(partners=5).merge_options().rematch.partners == 5
+    with pytest.raises(ValueError, match="partners"):
+        MergeSpec(partners=0)
+    with pytest.raises(FleetslamError, match="partners"):
+        RematchRule(partners=0)
