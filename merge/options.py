@@ -51,7 +51,9 @@ class RematchRule:
       from 257 to 166 and the merger's CPU by about 30 %, 11 of 12 cars merged either way
       (10 of 11 placements identical, one 0.36 -> 0.50 m off); also skipping the non-edges
       of linked maps that must be matched again cut them to 123 but moved four placements
-      by 0.03-0.15 m, so those are still matched.
+      by 0.03-0.15 m, so those are still matched. The price is at 24 cars: campus_24qcars
+      merged 18 of 24 cars in its 110 s with 2, 22 without a budget (0.61x -> 1.19x real
+      time); ``merge: {partners: null}`` in a scenario switches it off.
 
     The defaults, from office_3qcars and warehouse_6qcars: between two merges (10-15 s) a car's
     known cells grow by 0-46 %, and 0-6 % of its walls move by more than a cell (cells
