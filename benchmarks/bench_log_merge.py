@@ -38,7 +38,6 @@ from fleetslam.merge.prior import MapPrior
 from fleetslam.merge.result import Similarity2D
 from fleetslam.scenarios.experiments.report import md_table
 from fleetslam.scenarios.log_merge import replay_logs, score_against_truth, truth_transforms
-from fleetslam.slam.evaluation import ate_rmse
 from fleetslam.slam.log_split import split_log
 from fleetslam.slam.logs import read_log
 from fleetslam.slam.se2 import wrap_angle
@@ -111,11 +110,7 @@ def prior_checks(result) -> str:
 def slam_ate(run) -> float:
     """ATE RMSE (m) of a replayed part's SLAM trajectory against the reference poses its log
     carries as odometry (a split corrected log), no alignment: both start at the origin."""
-    log = read_log(run.log)
-    reference = {rec.stamp_text: rec.odom for rec in log.scans}
-    estimate = run.result.slam.trajectory()[1]
-    truth = np.array([reference[s] for s in run.result.stamp_texts])
-    return ate_rmse(estimate, truth)
+    return run.result.log_pose_error(read_log(run.log).scans)
 
 
 def row(name, parts, kind, result, scores, merge_s, replay_s, ates="-") -> list:

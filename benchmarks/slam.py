@@ -184,11 +184,27 @@ def write_png(pgm: Path) -> Path:
     return png
 
 
+def median_rows(run, configs: list[str], repeats: int) -> list[dict]:
+    """One row per configuration of ``run(config)`` run ``interleaved``, its CPU ms per scan
+    the median over the repeats."""
+    return [median_row(r, "cpu ms/scan") for r in interleaved(run, configs, repeats).values()]
+
+
 def median_row(rows: list[dict], key: str) -> dict:
     """The first run's row with ``key`` replaced by its median over the runs."""
     row = dict(rows[0])
     row[key] = statistics.median(r[key] for r in rows)
     return row
+
+
+def relations_cells(s) -> dict:
+    """The relations columns of a table row: relations used, translation (m) and rotation
+    (deg) errors as mean +- std."""
+    return {
+        "relations": s.used,
+        "trans m": f"{s.trans_mean:.4f} +- {s.trans_std:.4f}",
+        "rot deg": f"{s.rot_mean_deg:.3f} +- {s.rot_std_deg:.3f}",
+    }
 
 
 def intel_table(args) -> None:
@@ -200,17 +216,14 @@ def intel_table(args) -> None:
             "config": config,
             "solver": b.settings["graph"].solver if b else "-",
             "Ns": res.metrics["scans_used"],
-            "relations": s.used,
-            "trans m": f"{s.trans_mean:.4f} +- {s.trans_std:.4f}",
-            "rot deg": f"{s.rot_mean_deg:.3f} +- {s.rot_std_deg:.3f}",
+            **relations_cells(s),
             "cpu ms/scan": ms,
             "loops": res.metrics["loop_closures"],
             "matches tried": b.stats.attempts if b else 0,
             "optimisations": b.stats.optimisations if b else 0,
         }
 
-    runs = interleaved(run, ["before", "after", "none"], args.repeats)
-    rows = [median_row(r, "cpu ms/scan") for r in runs.values()]
+    rows = median_rows(run, ["before", "after", "none"], args.repeats)
     print_table(rows, "Intel (raw odometry, every scan, r = 20) vs relations/intel.relations")
     print(f"  GMapping:     {GMAPPING}\n  Cartographer: {CARTOGRAPHER}")
 
@@ -222,9 +235,7 @@ def relations_row(name: str, config: str, res, ms: float) -> dict:
         "log": name,
         "config": config,
         "Ns": m["scans_used"],
-        "relations": s.used,
-        "trans m": f"{s.trans_mean:.4f} +- {s.trans_std:.4f}",
-        "rot deg": f"{s.rot_mean_deg:.3f} +- {s.rot_std_deg:.3f}",
+        **relations_cells(s),
         "cpu ms/scan": ms,
         "loops": m["loop_closures"],
         "rejected": m["matches_rejected"],
@@ -255,8 +266,7 @@ def real_logs_table(args) -> None:
             res, ms = replay(path, config, 1000, DATA / "relations" / f"{relations}.relations", out)
             return relations_row(name, config, res, ms)
 
-        runs = interleaved(run, VARIANTS, args.repeats)
-        rows += [median_row(r, "cpu ms/scan") for r in runs.values()]
+        rows += median_rows(run, VARIANTS, args.repeats)
     if rows:
         print_table(rows, "real logs with relations (every scan, r = 20; Kuemmerle et al. 2009)")
         for name, reference in refs.items():
@@ -269,27 +279,18 @@ def hospital_table(args, seeds: list[int]) -> None:
     lidar = dict(beams=360, max_range=80.0, range_noise=0.005)
     rows = []
     for seed in seeds:
-        runs = interleaved(
+        rows += median_rows(
             lambda c, s=seed: simulate(
                 "hospital", s, args.hospital_seconds, c, lidar=lidar, speed=1.5, dt=0.02
             ),
             VARIANTS,
             args.repeats,
         )
-        rows += [median_row(r, "cpu ms/scan") for r in runs.values()]
     print_table(
         rows,
         f"hospital stand-in: r = 20, T = 2.5, 360 beams to 80 m, {args.hospital_seconds:.0f} s"
         " at 1.5 m/s",
     )
-
-
-def deviation(res, path: Path) -> float:
-    """RMSE (m, after SE2 alignment) of the trajectory from the log's own poses."""
-    odom = {rec.stamp_text: rec.odom for rec in read_scans(path)}
-    _, est = res.slam.trajectory()
-    ref = np.array([odom[t] for t in res.stamp_texts])
-    return ate_rmse(est, ref, align=True)
 
 
 def maps_table(args) -> None:
@@ -308,14 +309,14 @@ def maps_table(args) -> None:
             res, ms = replay(path, config, T, out_dir=args.out / "maps" / f"{name}-{config}")
             m = res.metrics
             png = write_png(Path(res.paths["map"]).with_suffix(".pgm"))
+            dev = res.log_pose_error(read_scans(path), align=True) if corrected else float("nan")
             return {
                 "log": name, "config": config, "T": T, "Ns": m["scans_used"],
                 "keys": m["key_scans"], "cpu ms/scan": ms, "loops": m["loop_closures"],
-                "dev m": deviation(res, path) if corrected else float("nan"), "png": str(png),
+                "dev m": dev, "png": str(png),
             }  # fmt: skip
 
-        runs = interleaved(run, ["before", "after", "join"], args.repeats)
-        rows += [median_row(r, "cpu ms/scan") for r in runs.values()]
+        rows += median_rows(run, ["before", "after", "join"], args.repeats)
     if rows:
         print_table(rows, f"maps (r = 20) written to {args.out / 'maps'}")
 
@@ -341,12 +342,11 @@ def main() -> None:
     rows = []
     for plan in () if args.skip_sim else ("office", "loop"):
         for seed in seeds:
-            runs = interleaved(
+            rows += median_rows(
                 lambda c, p=plan, s=seed: simulate(p, s, duration, c),
                 ["before", "after", "none"],
                 args.repeats,
             )
-            rows += [median_row(r, "cpu ms/scan") for r in runs.values()]
     if rows:
         print_table(rows, f"simulation: r = 20, T = 2.5, 800 beams, {duration:.0f} s at 0.8 m/s")
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleetslam.slam.errors import FleetslamError
-from fleetslam.slam.evaluation import RelationsScore, read_relations, relations_error
+from fleetslam.slam.evaluation import RelationsScore, ate_rmse, read_relations, relations_error
 from fleetslam.slam.grid_slam import GridSlam, make_grid_slam
 from fleetslam.slam.inputs import number
 from fleetslam.slam.logs import LaserLog, read_log
@@ -28,6 +28,14 @@ class ReplayResult:
     metrics: dict
     relations: RelationsScore | None
     paths: dict = field(default_factory=dict)
+
+    def log_pose_error(self, scans, align: bool = False) -> float:
+        """ATE RMSE (m) of the SLAM trajectory (map frame) against the poses the log's own
+        odometry gives at the used scans (``scans``: the log's records; for a corrected log,
+        its reference poses), without or with (``align``) the best SE2 alignment."""
+        odom = {rec.stamp_text: rec.odom for rec in scans}
+        reference = np.array([odom[t] for t in self.stamp_texts], float).reshape(-1, 3)
+        return ate_rmse(self.slam.trajectory()[1], reference, align=align)
 
 
 MAX_R = 1000.0  # cells per metre (1 mm cells): beyond it no log's map fits any grid limit

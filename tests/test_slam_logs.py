@@ -205,3 +205,17 @@ def test_replay_cli_smoke(tmp_path):
     assert json.loads((out / "metrics.json").read_text())["scans_used"] == 15
     bad = CliRunner().invoke(app, ["replay", str(tmp_path / "none.log"), "--out", str(out)])
     assert bad.exit_code == 2
+
+
+def test_log_pose_error_compares_the_used_scans_with_the_logs_own_poses():
+    from types import SimpleNamespace
+
+    from fleetslam.slam.replay import ReplayResult
+
+    truth = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.1], [2.0, 0.5, 0.2]])
+    scans = [SimpleNamespace(stamp_text=f"{k}.0", odom=p) for k, p in enumerate(truth)]
+    estimate = truth[[0, 2]] + [0.0, 0.3, 0.0]  # the used scans 0 and 2, 0.3 m off in y
+    slam = SimpleNamespace(trajectory=lambda: (np.array([0.0, 2.0]), estimate))
+    res = ReplayResult(slam, ["0.0", "2.0"], {}, None)
+    assert res.log_pose_error(scans) == pytest.approx(0.3)
+    assert res.log_pose_error(scans, align=True) == pytest.approx(0.0, abs=1e-9)
