@@ -39,13 +39,16 @@ class GridSlamMethod:
             make_grid_slam,
         )
 
+        for name, value in (("join_surfaces", join_surfaces), ("odom_prior", odom_prior)):
+            if not isinstance(value, bool):  # YAML's "yes"/"maybe"/.nan are not switches
+                raise FleetslamError(f"slam option {name}: give true or false, not {value!r:.40}")
         self.slam = make_grid_slam(
             r,
             T,
             backend=backend,
             sensor_offset=tuple(sensor_offset),
             max_range=max_range,
-            join_surfaces=bool(join_surfaces),
+            join_surfaces=join_surfaces,
             odom_sigma=ODOM_SIGMA if odom_prior else None,
         )
 

@@ -84,6 +84,9 @@ def test_the_builtin_grid_options_reach_its_front_end():
     assert not default.join_surfaces and default.odom_sigma is None
     with pytest.raises(FleetslamError, match="join_surfaces"):
         grid.build("grid", 20, 2.5, {"join_surface": True})
+    for bad in ("maybe", float("nan"), 1):
+        with pytest.raises(FleetslamError, match="odom_prior: give true or false"):
+            grid.build("grid", 20, 2.5, {"odom_prior": bad})
 
 
 def test_a_registered_slam_method_is_found_by_name(tmp_path, dead_reckoning):
