@@ -348,6 +348,18 @@ class PairCache:
             self._snapshot(na, ea)
             self._snapshot(nb, eb)
 
+    def new_area(self, na: str, ea: MapEntry, nb: str, eb: MapEntry) -> float:
+        """Square metres of cells the two maps came to know since their pair was last matched
+        (infinity where a map cannot be compared cell by cell): where a new overlap can be."""
+        cached = self._pairs[(na, nb)]
+        area = 0.0
+        for name, version, entry in ((na, cached.version_a, ea), (nb, cached.version_b, eb)):
+            change = self._change(name, version, entry)
+            if change is None:
+                return float("inf")
+            area += change.new_known * entry.grid.resolution**2
+        return area
+
     def matched_in(self, na: str, nb: str) -> int:
         """The merge (counted by ``begin``) in which the pair's kept result was matched."""
         return self._pairs[(na, nb)].merge
@@ -478,12 +490,12 @@ class TopologyGraph:
         """The pair result of every pair of present maps (a added before b), matching only those
         the cache cannot answer. First the results the cache keeps are taken and their edges
         link the maps; then the new pairs and the edges to match again are matched, in pair
-        order, and their edges link maps too; then the non-edges to match again, the longest
-        unmatched first: a STALE one (its maps grew) is not matched while its maps are linked
-        through edges anyway (placement along the spanning tree does not need it), and a
-        non-edge of maps not linked to each other is held back once either map was matched
-        again with ``rule.partners`` maps in this merge (RematchRule). Results not matched
-        stand until a later merge."""
+        order, and their edges link maps too; then the non-edges to match again, first those
+        whose maps gained the most area since they were matched: a STALE one (its maps grew)
+        is not matched while its maps are linked through edges anyway (placement along the
+        spanning tree does not need it), and a non-edge of maps not linked to each other is
+        held back once either map was matched again with ``rule.partners`` maps in this merge
+        (RematchRule). Results not matched stand until a later merge."""
         names = self.names
         order = [(na, nb) for i, na in enumerate(names) for nb in names[i + 1 :]]
         priors = pair_priors(self.priors, self._reference(), order)
@@ -502,7 +514,7 @@ class TopologyGraph:
                 todo.append((na, nb, old, action))
         self.matched_last, self.reused_last, self.matched_pairs = 0, len(out), []
         # the pairs that must be matched go first: their edges may link a STALE pair's maps;
-        # the non-edges to match again last, the longest unmatched first (the budget's order)
+        # the non-edges to match again last, the most area gained first (the budget's order)
         todo.sort(key=lambda t: self._rematch_order(*t))
         budget = self.cache.rule.partners if self.cache.rule is not None else None
         spent = dict.fromkeys(names, 0)
@@ -536,10 +548,12 @@ class TopologyGraph:
 
     def _rematch_order(self, na: str, nb: str, old: PairResult | None, action: str) -> tuple:
         """Sort key of a pair to match: new pairs and edges first, then the non-edges to match
-        again (STALE ones last), each kind the longest unmatched first, then in pair order."""
+        again (STALE ones last), each kind the pair whose maps gained the most area since it
+        was matched first (where a new overlap can be), then the longest unmatched."""
         if old is None or is_edge(old, self.min_confidence):
-            return (0, 0)
-        return (1 + (action == STALE), self.cache.matched_in(na, nb))
+            return (0, 0.0, 0)
+        gained = self.cache.new_area(na, self._maps[na], nb, self._maps[nb])
+        return (1 + (action == STALE), -gained, self.cache.matched_in(na, nb))
 
     def merge(self) -> MergeResult:
         """Match what changed, build the graph, place the maps of the chosen component along the

@@ -45,14 +45,16 @@ class RematchRule:
       ends with pairs matched on the maps' final content, as merging from scratch would.
     * ``partners`` (None: no limit): a pair that is no edge, of two maps not linked through
       edges, is matched again only while each of its maps was matched again with fewer than
-      this many maps in the merge, the longest unmatched pairs first; the rest wait for a
-      later merge. New pairs and edges are never held back. It bounds a merge's work by the
-      maps that changed instead of all pairs: in campus_12qcars (110 s) 2 cut the pair calls
-      from 257 to 166 and the merger's CPU by about 30 %, 11 of 12 cars merged either way
-      (10 of 11 placements identical, one 0.36 -> 0.50 m off); also skipping the non-edges
-      of linked maps that must be matched again cut them to 123 but moved four placements
-      by 0.03-0.15 m, so those are still matched. The price is at 24 cars: campus_24qcars
-      merged 18 of 24 cars in its 110 s with 2, 22 without a budget (0.61x -> 1.19x real
+      this many maps in the merge, first the pairs whose maps gained the most area since they
+      were matched (where a new overlap can be), the longest unmatched among equals; the rest
+      wait for a later merge. New pairs and edges are never held back. It bounds a merge's
+      work by the maps that changed instead of all pairs: in campus_12qcars (110 s) 2 cut the
+      pair calls from 257 to 166 and the merger's CPU by about 30 %, 11 of 12 cars merged
+      either way (10 of 11 placements identical, one 0.36 -> 0.50 m off); also skipping the
+      non-edges of linked maps that must be matched again cut them to 123 but moved four
+      placements by 0.03-0.15 m, so those are still matched. The price is at 24 cars:
+      campus_24qcars merged 18 of 24 cars in its 110 s with 2 (taken longest unmatched
+      first), 19 with the area order, 22 without a budget (single runs; 0.61x -> 1.19x real
       time); ``merge: {partners: null}`` in a scenario switches it off.
 
     The defaults, from office_3qcars and warehouse_6qcars: between two merges (10-15 s) a car's

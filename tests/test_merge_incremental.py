@@ -185,7 +185,8 @@ def test_only_the_pairs_of_a_map_that_changed_enough_are_matched_again():
 
 def test_a_map_linked_to_nobody_is_matched_again_with_a_few_partners_per_merge():
     """The partners budget: a growing map that no edge links is matched again with at most
-    ``partners`` maps per merge, the longest unmatched first, so all its pairs come round."""
+    ``partners`` maps per merge, the longest unmatched first among equals, so all its pairs
+    come round."""
     oracle = Oracle(rejected=[(x, "e") for x in "abcd"])
     cache = PairCache(RematchRule(min_new_cells=0, settle_growth=0.0, partners=2))
     maps = {n: room(20, size=100) for n in "abcde"}
@@ -201,6 +202,18 @@ def test_a_map_linked_to_nobody_is_matched_again_with_a_few_partners_per_merge()
     assert merge_once(oracle, cache, maps) == ["ce", "de"]  # de an edge: e is linked
     maps["e"] = room(100, size=100)  # an edge is refreshed whatever the budget
     assert merge_once(oracle, cache, maps) == ["de"]  # the others: linked through it
+
+
+def test_the_budget_goes_first_to_the_pairs_whose_maps_gained_the_most_area():
+    """Held-back pairs compete for the budget by the area their maps came to know since they
+    were matched (where a new overlap can be), not by pair order."""
+    names = "abcde"
+    oracle = Oracle(rejected=[(x, y) for i, x in enumerate(names) for y in names[i + 1 :]])
+    cache = PairCache(RematchRule(min_new_cells=0, settle_growth=0.0, partners=1))
+    maps = {n: room(20, size=100) for n in names}
+    assert len(merge_once(oracle, cache, maps)) == 10
+    maps["e"], maps["c"] = room(30, size=100), room(60, size=100)
+    assert merge_once(oracle, cache, maps) == ["ce"]  # pair order would take ac and be
 
 
 def test_a_map_that_settles_after_growing_has_its_pairs_matched_once_more():
