@@ -78,7 +78,10 @@ def blueprint(robots: list[str]) -> rrb.Blueprint:
         position=(15.0, 10.0, 40.0), look_target=(15.0, 10.0, 0.0), eye_up=(0.0, 1.0, 0.0)
     )
     world = rrb.Spatial3DView(
-        name="world", origin="/", contents=["world/**", "plan/**"], eye_controls=top_down
+        name="world",
+        origin="/",
+        contents=["world/**", "plan/**", "explore/**"],
+        eye_controls=top_down,
     )
     global_view = rrb.Spatial3DView(
         name="global map (reference car's frame)",
@@ -101,7 +104,9 @@ def blueprint(robots: list[str]) -> rrb.Blueprint:
     acceptance = rrb.TimeSeriesView(name="acceptance index", origin="metrics/acceptance_index")
     speed = rrb.TimeSeriesView(name="speed (m/s)", origin="metrics/speed")
     events = rrb.TextLogView(
-        name="events", origin="/", contents=["events/**", "merge/events/**", "plan/events/**"]
+        name="events",
+        origin="/",
+        contents=["events/**", "merge/events/**", "plan/events/**", "explore/events/**"],
     )
     return rrb.Blueprint(
         rrb.Vertical(
@@ -412,6 +417,29 @@ class Recording:
 
     def plan_event(self, message: str, level: str = "INFO") -> None:
         self.text("plan/events", message, level)
+
+    def exploration(self, frame: str, frontiers, goals, frame_to_world) -> None:
+        """The frontier cells (N, 2) and the frontiers' goals (M, 2) found on decision frame
+        ``frame`` (``global`` or an unmerged car's own map), placed in the world by that
+        frame's pose ``frame_to_world`` (x, y, theta): ``explore/frontiers/<frame>``."""
+        world = se2.transform_points(
+            np.asarray(frame_to_world, float), np.reshape(frontiers, (-1, 2))
+        )
+        self.points(f"explore/frontiers/{frame}", world, (255, 140, 0), radius=0.04)
+        goals = se2.transform_points(np.asarray(frame_to_world, float), np.reshape(goals, (-1, 2)))
+        self.points(f"explore/frontiers/{frame}/goals", goals, (255, 140, 0), radius=0.1)
+
+    def explore_goal(self, robot: str, path_world, goal_world) -> None:
+        """A goal given to an exploring car and its path, world frame, in the car's colour
+        (``explore/<robot>/{goal,path}``), as a plan's path and goal are shown."""
+        colour = self.colours[robot]
+        goal = np.asarray(goal_world, float).reshape(-1, 2)
+        self.path(f"explore/{robot}/path", path_world, colour)
+        self.points(f"explore/{robot}/goal", goal, colour, radius=0.2)
+        self.explore_event(f"{robot}: frontier goal ({goal[0, 0]:.1f}, {goal[0, 1]:.1f}) world")
+
+    def explore_event(self, message: str, level: str = "INFO") -> None:
+        self.text("explore/events", message, level)
 
     def close(self) -> None:
         """Send the rows held and flush everything to the file; safe to call twice."""

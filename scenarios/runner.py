@@ -27,6 +27,7 @@ from fleetslam.merge.result import Similarity2D
 from fleetslam.planning.clearance import inflated_obstacles
 from fleetslam.scenarios.bag_export import NullBag, RunBag, check_bag_folder
 from fleetslam.scenarios.car_workers import car_slams, worker_count
+from fleetslam.scenarios.exploration import ExplorationStage
 from fleetslam.scenarios.faults import FaultSchedule
 from fleetslam.scenarios.merge_scoring import MergeScoring
 from fleetslam.scenarios.merging import MergeStage, merge_options
@@ -161,6 +162,9 @@ class Runner:
         self.events: dict[tuple[str, str], float] = {}
         self.stopwatch = Stopwatch()
         self.planner = PlanStage(scenario.plan, scenario.seed) if scenario.plan else None
+        self.explorer = ExplorationStage.of(
+            scenario, self.robots, self.sim, self.walls, self.global_placement, self.merger
+        )
         self.wall_seconds = 0.0
         self.error: str | None = None
         self._raster_cache: dict[float, tuple] = {}
@@ -219,12 +223,17 @@ class Runner:
             with timed("planning"):
                 if self.plan_clock.due(self.sim.t):
                     self.plan_if_ready()
+            with timed("exploring"):
+                if self.explorer is not None:
+                    self.explorer.step(self.sim.t, self.rec)
             with timed("checkpoint"):
                 if self.checkpoint_clock.due(self.sim.t):
                     self.write_metrics(self.metrics(interrupted=True, score_maps=False))
             self.wall_seconds = time.perf_counter() - start
             progress(self.sim.t, self.scenario.duration, self.realtime_factor())
             stop.check()
+            if self.explorer is not None and self.explorer.finished:
+                break  # explore.until_coverage reached
         if self.merger is not None:
             self.collect_merge()  # the merge started at the last tick
 
@@ -413,6 +422,8 @@ class Runner:
         if self.planner is not None:
             car = self.sim.cars[self.planner.spec.robot]
             metrics["plan"] = self.planner.metrics(car.true_pose, car.collisions)
+        if self.explorer is not None:
+            metrics["exploration"] = self.explorer.metrics()
         if self.merger is not None:
             spec = self.scenario.merge
             metrics["merge"] = {

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import replace
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import (
@@ -173,7 +173,10 @@ class FaultSpec(Strict):
 class RobotSpec(Strict):
     name: str
     start: tuple[float, float, float]
-    route: list[tuple[float, float]] | None = Field(None, min_length=1, max_length=MAX_POINTS)
+    # waypoints (world frame, m), or "explore": frontier exploration (scenarios/exploration.py)
+    route: list[tuple[float, float]] | Literal["explore"] | None = Field(
+        None, min_length=1, max_length=MAX_POINTS
+    )
     loop_route: bool = False
     teleop: list[tuple[float, float, float]] | None = Field(
         None, min_length=1, max_length=MAX_POINTS
@@ -190,8 +193,25 @@ class RobotSpec(Strict):
     def plain_name(cls, v):
         return file_name(v, "robot name")
 
+    @field_validator("route", mode="before")
+    @classmethod
+    def waypoints_or_explore(cls, v):
+        # one clear line instead of pydantic's error per member of the union
+        if v is not None and v != "explore" and not isinstance(v, list | tuple):
+            raise ValueError(f"give a list of [x, y] waypoints or 'explore', got {v!r:.40}")
+        return v
+
+    @property
+    def explores(self) -> bool:
+        """Whether the car explores (``route: explore``) rather than driving waypoints."""
+        return self.route == "explore"
+
     @model_validator(mode="after")
     def one_driver(self):
+        if self.explores and self.slam is None:
+            raise ValueError(f"robot {self.name}: route: explore needs its SLAM (slam: null)")
+        if self.explores and self.loop_route:
+            raise ValueError(f"robot {self.name}: route: explore does not loop (loop_route)")
         if self.route is not None and self.teleop is not None:
             raise ValueError(f"robot {self.name}: give a route or a teleop timeline, not both")
         for t, speed, steering in self.teleop or ():
@@ -305,6 +325,13 @@ class PlanSpec(Strict):
         return self
 
 
+class ExploreSpec(Strict):
+    """Exploration (cars with ``route: explore``): the run ends once the global map marks free
+    ``until_coverage`` of the free space reachable from the starts (None: the full duration)."""
+
+    until_coverage: float | None = Field(None, gt=0, le=1)
+
+
 class Scenario(Strict):
     name: str
     seed: int = Field(0, ge=0, le=2**32 - 1)
@@ -314,6 +341,7 @@ class Scenario(Strict):
     robots: list[RobotSpec] = Field(min_length=1, max_length=MAX_ROBOTS)
     merge: MergeSpec | None = None
     plan: PlanSpec | None = None
+    explore: ExploreSpec | None = None
 
     @field_validator("name")
     @classmethod
@@ -328,6 +356,11 @@ class Scenario(Strict):
             raise ValueError(f"robot names must be unique: {sorted(dup)}")
         if self.plan is not None and self.plan.robot not in names:
             raise ValueError(f"plan.robot '{self.plan.robot}' is not one of the robots {names}")
+        explorers = [r.name for r in self.robots if r.explores]
+        if self.plan is not None and self.plan.robot in explorers:
+            raise ValueError(f"plan.robot '{self.plan.robot}' explores (route: explore)")
+        if self.explore is not None and not explorers:
+            raise ValueError("explore is given, but no robot has route: explore")
         return self
 
 
@@ -385,7 +418,7 @@ def check_against_world(scenario: Scenario, bounds: tuple[float, float, float, f
     width, height = xmax - xmin, ymax - ymin
     reach = max((r.lidar.max_range for r in scenario.robots), default=0.0)
     for i, robot in enumerate(scenario.robots):
-        for j, point in enumerate(robot.route or ()):
+        for j, point in enumerate(robot.route if isinstance(robot.route, list) else ()):
             inside(point, f"robots.{i}.route.{j}")
         if robot.faults.kidnap is not None:
             inside(robot.faults.kidnap.to, f"robots.{i}.faults.kidnap.to")
@@ -451,7 +484,9 @@ def parse_scenario(raw: dict, source: str = "scenario") -> Scenario:
 
 def describe_error(err: dict, raw: dict) -> str:
     """One line for a pydantic error, with "did you mean" for unknown keys."""
-    loc = [str(p) for p in err["loc"] if not str(p).startswith(("function-", "tagged-"))]
+    # union members name themselves in the path (route: "list[tuple[float, float]]")
+    skip = ("function-", "tagged-", "list[")
+    loc = [str(p) for p in err["loc"] if not str(p).startswith(skip)]
     where = ".".join(loc) or "scenario"
     if err["type"] == "extra_forbidden":
         key = loc[-1]

@@ -62,8 +62,9 @@ def lidar_params(spec: RobotSpec) -> LidarParams:
 
 def driver_for(spec: RobotSpec, parked: bool = False):
     """The car's driver: pure pursuit on its route, a teleop timeline, or standing still
-    (``parked``: a late joiner waits where it starts)."""
-    if parked:
+    (``parked``: a late joiner waits where it starts; an exploring car until the exploration
+    stage sends it somewhere)."""
+    if parked or spec.explores:
         return PurePursuit([spec.start[:2]], spec.speed)
     if spec.teleop is not None:
         return Teleop(spec.teleop)

@@ -1,0 +1,468 @@
+"""Autonomous exploration in a run (issue 15): cars with ``route: explore`` drive to frontiers
+chosen by the central node, coordinated so that they do not chase the same one (Burgard et al.
+2005, ``planning.frontiers``), until no frontier is left that they can reach.
+
+What the decisions see: only estimates. A car explores on its own SLAM map until the merger has
+placed it on the global map, then on the global map. Between merges (every ``merge.every`` s,
+one period late) the global map lags behind what the cars see, so the central node fuses it with
+the merged cars' latest own maps, placed by the merger's transforms (``fuse_coarse``, at
+DECISION_RESOLUTION). Cars' positions are their SLAM poses brought through the same transforms.
+Paths are planned by OMPL (``plan_path``) through known free space only, kept CAR_RADIUS +
+MARGIN from every cell that is not known free (and from the other cars), so a car never drives
+into the unknown.
+
+What drives the simulated car: its pure-pursuit driver works in the world frame on the true pose
+(it stands for the car's own controller). A path planned in the global frame goes back into the
+car's own map frame through the inverse of the merger's transform, then into the world through
+the car's start pose (its map frame, which only the simulator knows): so merge and SLAM errors
+move the path in the world exactly as they would move a real car's.
+
+Coverage, the score, uses the truth (``CoverageMeter``): the share of the free cells reachable
+from the starts that the global map marks free (without a merger, any car's map).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fleetslam.merge.result import Similarity2D
+from fleetslam.planning.following import waypoints
+from fleetslam.planning.frontiers import (
+    assign_frontiers,
+    find_frontiers,
+    frontier_mask,
+    fuse_coarse,
+    nearest_cell,
+    passable,
+    travel_distances,
+    with_obstacles,
+)
+from fleetslam.planning.plan import MOTION_STEP_CELLS, plan_path
+from fleetslam.scenarios.robot import RobotRun
+from fleetslam.scenarios.schema import Scenario
+from fleetslam.sim.drivers import PurePursuit
+from fleetslam.sim.occupancy import free_space_mask, rasterize
+from fleetslam.sim.world import Simulation
+from fleetslam.slam import se2
+from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.occupancy_map import OccupancyMap
+
+EXPLORE_PERIOD = 1.0  # simulated s between the central node's decisions
+COVERAGE_PERIOD = 2.0  # simulated s between coverage measurements
+DECISION_RESOLUTION = 0.1  # m/cell of the fused map the decisions are made on
+COVERAGE_RESOLUTION = 0.1  # m/cell of the truth raster coverage is scored on
+# a cell one beam has passed (p = 0.32, SLAM's free threshold needs two) is more likely free
+# than not: enough to drive on, and a car that has not moved yet has nothing better
+DECISION_FREE = 0.5
+CAR_RADIUS = 0.3  # m: the disk the planner keeps clear (a QCar is 0.42 x 0.19 m)
+MARGIN = 0.05  # m: kept beyond the radius, as plan_path's default
+OTHER_CAR_RADIUS = 0.45  # m: the disk round another car's estimated position that is blocked
+BETA = 0.3  # m^2 of expected new area a metre of travel is worth less
+GAIN_RADIUS = 2.0  # m: half-side of the square whose unknown area is a frontier's gain
+REACH = 1.5  # m: a frontier's goal is at most this far from it through free space
+MIN_FRONTIER_CELLS = 3  # smaller frontiers (0.3 m) are noise at the edge of a wall
+SNAP = 0.6  # m: a car too near a wall or another car starts from a passable cell this near
+PLAN_TIME = 0.25  # s of OMPL time per attempt
+PLAN_TRIES = 4  # planning attempts per car and decision (then the next decision)
+STUCK_SECONDS = 8.0  # a car that moved less than STUCK_DISTANCE in this long is stuck
+STUCK_DISTANCE = 1.0  # m
+BLACKLIST_SECONDS = 30.0  # a goal a car got stuck at or bumped on is skipped this long
+SEEN_BLACKLIST_SECONDS = 120.0  # a goal reached whose frontier did not go away: this long
+BLACKLIST_RADIUS = 1.0  # m round a blacklisted goal
+GOAL_SPACING = 0.2  # m between the pure-pursuit waypoints of a path
+TIME_TO_COVERAGE = 0.9  # time_to_90_s: the first time coverage reaches this
+
+
+@dataclass
+class Mission:
+    """A car's current goal: ``goal`` (x, y) in its own map frame (metres), chosen in decision
+    frame ``frame`` (``"global"`` or the car's name) at ``since`` s, when the car had ``bumps``
+    collisions; the path it drives (world frame, for the recording)."""
+
+    goal: np.ndarray
+    frame: str
+    since: float
+    bumps: int
+    path_world: np.ndarray
+
+
+@dataclass
+class Explorer:
+    """One exploring car: its mission (None: holding still) and its recent SLAM positions
+    (t s, x, y in its own map frame) for the stuck test."""
+
+    name: str
+    speed: float
+    lidar_range: float
+    mission: Mission | None = None
+    holding: bool = False
+    track: deque = field(default_factory=lambda: deque(maxlen=64))
+    goals: int = 0
+    replans: int = 0
+
+    def stuck(self, t: float) -> bool:
+        """Driving a mission for STUCK_SECONDS without getting STUCK_DISTANCE anywhere."""
+        if self.mission is None or t - self.mission.since < STUCK_SECONDS:
+            return False
+        old = [xy for s, xy in self.track if s <= t - STUCK_SECONDS]
+        return bool(old) and np.hypot(*(self.track[-1][1] - old[-1])) < STUCK_DISTANCE
+
+
+@dataclass
+class Blacklisted:
+    """A goal not to try again before ``until`` s: ``where`` (x, y) in car ``owner``'s map frame."""
+
+    owner: str
+    where: np.ndarray
+    until: float
+
+
+@dataclass(eq=False)  # compared by identity
+class CarView:
+    """An exploring car as a decision frame sees it: the transform from its own map frame into
+    that frame, its estimated pose (x, y, theta) there, and its collisions so far."""
+
+    explorer: Explorer
+    robot: RobotRun
+    to_frame: Similarity2D
+    pose: np.ndarray
+    bumps: int
+
+
+@dataclass
+class DecisionFrame:
+    """Cars deciding on one map: the merged cars on the global map (``key`` "global"), or one
+    unmerged car on its own. ``world`` places the frame in the world (the reference car's start
+    pose or the car's own), for the driver and the recording only; ``sources`` are the maps
+    fused for the decisions, each with its transform into the frame."""
+
+    key: str
+    world: np.ndarray
+    sources: list[tuple[OccupancyMap, Similarity2D]]
+    cars: list[CarView]
+
+
+class CoverageMeter:
+    """The share of the world's reachable free space that maps mark free, scored on the truth.
+
+    Reachable free space: the cells of the ground-truth raster (COVERAGE_RESOLUTION) that a
+    4-connected flood fill from the cars' starts reaches, less those next to a wall (a map's
+    walls are a cell thick, and a free cell beside the wall is within a cell of it)."""
+
+    def __init__(self, walls: np.ndarray, starts: list, resolution: float = COVERAGE_RESOLUTION):
+        import cv2
+
+        occupied, origin = rasterize(walls, resolution)
+        reachable = np.zeros_like(occupied)
+        for start in starts:
+            reachable |= free_space_mask(occupied, resolution, origin, tuple(start[:2]))
+        near_wall = cv2.dilate(occupied.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        rows, cols = np.nonzero(reachable & ~near_wall)
+        h = occupied.shape[0]
+        self.points = np.stack(
+            [origin[0] + (cols + 0.5) * resolution, origin[1] + (h - rows - 0.5) * resolution], 1
+        )
+
+    def measure(self, maps: list[tuple[OccupancyMap, np.ndarray]]) -> float:
+        """Coverage in [0, 1] by ``maps``, each with the pose (x, y, theta) placing its frame
+        in the world: a cell counts when any map marks it free."""
+        if len(self.points) == 0:
+            return 0.0
+        covered = np.zeros(len(self.points), bool)
+        for grid, map_to_world in maps:
+            local = se2.transform_points(se2.inverse(map_to_world), self.points)
+            rows, cols = grid.world_to_cell(local)
+            inside = grid.contains(rows, cols)
+            covered[inside] |= grid.free[rows[inside], cols[inside]]
+        return float(covered.mean())
+
+
+class ExplorationStage:
+    """The central node's exploration: every EXPLORE_PERIOD s, ``step`` checks each exploring
+    car's mission (done, its frontier gone, stuck, bumped, moved onto the global map) and gives
+    the cars that need one a new frontier by the coordinated greedy assignment, with a path;
+    every COVERAGE_PERIOD s it measures coverage. ``finished``: the scenario's
+    ``explore.until_coverage`` is reached."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        robots: dict[str, RobotRun],
+        sim: Simulation,
+        walls: np.ndarray,
+        placement: Callable[[str], tuple | None],
+        merger=None,
+    ):
+        """``placement(name)`` is the runner's ``global_placement``: (global map, the car's
+        map -> global transform, the reference car's start pose), or None before the car is
+        merged; ``merger``: the runner's MergeStage, or None."""
+        self.robots, self.sim, self.placement, self.merger = robots, sim, placement, merger
+        self.explorers = {
+            r.name: Explorer(r.name, r.speed, r.lidar.max_range)
+            for r in scenario.robots
+            if r.route == "explore"
+        }
+        self.until = scenario.explore.until_coverage if scenario.explore else None
+        self.seed = int(scenario.seed) % (2**31 - 2)
+        self.coverage_meter = CoverageMeter(walls, [r.start for r in scenario.robots])
+        self.coverage, self.time_to_90 = 0.0, None
+        self.finished_at: float | None = None
+        self.blacklist: list[Blacklisted] = []
+        self.next_decision, self.next_coverage, self.decisions = 0.0, 0.0, 0
+
+    @classmethod
+    def of(cls, scenario: Scenario, *args, **kwargs) -> ExplorationStage | None:
+        """The stage when a robot of ``scenario`` explores, else None."""
+        if not any(r.route == "explore" for r in scenario.robots):
+            return None
+        return cls(scenario, *args, **kwargs)
+
+    @property
+    def finished(self) -> bool:
+        return self.finished_at is not None
+
+    # --- the step ------------------------------------------------------------------------------
+    def step(self, t: float, rec) -> None:
+        """Decide (every EXPLORE_PERIOD) and measure coverage (every COVERAGE_PERIOD)."""
+        if t + 1e-9 >= self.next_decision:
+            self.next_decision = t + EXPLORE_PERIOD
+            self.decisions += 1
+            self.blacklist = [b for b in self.blacklist if b.until > t]
+            for frame in self.frames(t):
+                self.decide(frame, t, rec)
+        if t + 1e-9 >= self.next_coverage:
+            self.next_coverage = t + COVERAGE_PERIOD
+            self.measure(t)
+
+    def frames(self, t: float) -> list[DecisionFrame]:
+        """The decision frames now: one for the merged cars (the global map and their own
+        maps), one per unmerged car (its own map). Cars not joined or without a map wait."""
+        shared: DecisionFrame | None = None
+        out = []
+        for name, explorer in self.explorers.items():
+            robot = self.robots[name]
+            grid = robot.map()
+            if grid is None or not robot.faults.joined(t):
+                continue
+            explorer.track.append((t, np.asarray(robot.slam.pose[:2], float)))
+            placed = self.placement(name) if self.merger is not None else None
+            if placed is None:
+                view = self.view(explorer, robot, Similarity2D())
+                out.append(DecisionFrame(name, robot.start_pose, [(grid, Similarity2D())], [view]))
+                continue
+            global_map, to_global, reference_start = placed
+            if shared is None:
+                shared = DecisionFrame(
+                    "global", reference_start, [(global_map, Similarity2D())], []
+                )
+                out.append(shared)
+            shared.sources.append((grid, to_global))  # newer than the global map
+            shared.cars.append(self.view(explorer, robot, to_global))
+        return out
+
+    def view(self, explorer: Explorer, robot: RobotRun, to_frame: Similarity2D) -> CarView:
+        pose = np.asarray(robot.slam.pose, float)
+        xy = to_frame.apply(pose[None, :2])[0]
+        car = self.sim.cars[robot.name]
+        bumps = int(car.collisions + car.car_collisions)
+        return CarView(explorer, robot, to_frame, np.array([*xy, pose[2] + to_frame.theta]), bumps)
+
+    def decide(self, frame: DecisionFrame, t: float, rec) -> None:
+        """Check the missions of the frame's cars and give new ones where needed."""
+        grid = fuse_coarse(frame.sources, DECISION_RESOLUTION, DECISION_FREE)
+        frontier = frontier_mask(grid)
+        needy = [car for car in frame.cars if self.needs_goal(car, frame, grid, frontier, t, rec)]
+        if not needy:
+            return
+        required = CAR_RADIUS + MARGIN + MOTION_STEP_CELLS * grid.resolution / 2
+        frontiers = [
+            f
+            for f in find_frontiers(
+                grid, passable(grid, required), MIN_FRONTIER_CELLS, REACH, GAIN_RADIUS
+            )  # fmt: skip
+            if not self.blacklisted(np.array(f.goal), frame)
+        ]
+        goals = np.array([f.goal for f in frontiers], float).reshape(-1, 2)
+        cells = grid.cell_to_world(*np.nonzero(frontier)).reshape(-1, 2)
+        rec.exploration(frame.key, cells, goals, frame.world)
+        busy = [car for car in frame.cars if car not in needy and car.explorer.mission]
+        taken = [car.to_frame.apply(car.explorer.mission.goal[None])[0] for car in busy]
+        # each needy car plans on the map with the other cars blocked
+        grids, starts, costs = [], [], np.full((len(needy), len(frontiers)), np.inf)
+        for i, car in enumerate(needy):
+            others = [c.pose[:2] for c in frame.cars if c is not car]
+            own = with_obstacles(grid, others, OTHER_CAR_RADIUS)
+            walkable = passable(own, required)
+            cell = tuple(int(v[0]) for v in own.world_to_cell(car.pose[None, :2]))
+            start = (
+                nearest_cell(walkable, cell, round(SNAP / grid.resolution))
+                if own.contains(*cell)
+                else None
+            )
+            grids.append(own)
+            starts.append(start)
+            if start is None or not frontiers:
+                continue
+            distance = travel_distances(walkable, grid.resolution, [start])[0]
+            costs[i] = [distance[f.goal_cell] for f in frontiers]
+        gains = np.array([f.gain_m2 for f in frontiers], float)
+        spread = max(car.explorer.lidar_range for car in frame.cars)
+        tries = 0
+        waiting = list(range(len(needy)))
+        while waiting and tries < PLAN_TRIES * len(needy):
+            pairs = assign_frontiers(gains, costs[waiting], goals, BETA, spread, taken)
+            if not pairs:
+                break
+            i, f = waiting[pairs[0][0]], pairs[0][1]
+            tries += 1
+            path = self.plan(grids[i], needy[i], starts[i], frontiers[f].goal, t)
+            if path is None:
+                costs[i, f] = np.inf  # the next best frontier
+                continue
+            self.send(needy[i], frame, path, np.array(frontiers[f].goal), t, rec)
+            taken.append(goals[f])
+            waiting.remove(i)
+        for i in waiting:
+            self.hold(needy[i].explorer, t, rec)
+
+    def needs_goal(self, car: CarView, frame: DecisionFrame, grid: OccupancyMap,
+                   frontier: np.ndarray, t: float, rec) -> bool:  # fmt: skip
+        """Whether ``car`` needs a new goal now: it has none; it arrived (a frontier still there
+        is blacklisted: it stays unseen from its goal); its frontier is gone; it is stuck or
+        bumped into something (the goal is blacklisted for a while); or it was merged since
+        (the goal was chosen on its own map)."""
+        explorer, mission = car.explorer, car.explorer.mission
+        if mission is None:
+            return True
+        goal = car.to_frame.apply(mission.goal[None])[0]
+        near = self.frontier_near(grid, frontier, goal)
+        reason = None
+        if mission.frame != frame.key:
+            reason = "placed on the global map"
+        elif self.sim.cars[explorer.name].driver.finished:
+            if near:
+                self.blacklist.append(
+                    Blacklisted(explorer.name, mission.goal, t + SEEN_BLACKLIST_SECONDS)
+                )
+            return self.end_mission(explorer)
+        elif not near:
+            return self.end_mission(explorer)
+        elif explorer.stuck(t):
+            reason = "stuck"
+        elif car.bumps > mission.bumps:
+            reason = "bumped"
+        if reason is None:
+            return False
+        if reason != "placed on the global map":
+            self.blacklist.append(Blacklisted(explorer.name, mission.goal, t + BLACKLIST_SECONDS))
+            explorer.replans += 1
+        rec.explore_event(f"{explorer.name}: {reason}, re-planning", "WARN")
+        return self.end_mission(explorer)
+
+    @staticmethod
+    def end_mission(explorer: Explorer) -> bool:
+        explorer.mission = None
+        return True
+
+    @staticmethod
+    def frontier_near(grid: OccupancyMap, frontier: np.ndarray, goal) -> bool:
+        """Whether a frontier cell lies within REACH (and a cell) of ``goal`` (x, y, frame)."""
+        k = round(REACH / grid.resolution) + 1
+        row, col = (int(v[0]) for v in grid.world_to_cell(np.asarray(goal)[None]))
+        if not grid.contains(row, col):
+            return False
+        return nearest_cell(frontier, (row, col), k) is not None
+
+    def blacklisted(self, goal: np.ndarray, frame: DecisionFrame) -> bool:
+        """Whether ``goal`` (x, y in the frame) is near a blacklisted goal of a car of it."""
+        to_frame = {car.explorer.name: car.to_frame for car in frame.cars}
+        for b in self.blacklist:
+            if b.owner in to_frame:
+                where = to_frame[b.owner].apply(b.where[None])[0]
+                if np.hypot(*(where - goal)) < BLACKLIST_RADIUS:
+                    return True
+        return False
+
+    def plan(self, grid: OccupancyMap, car: CarView, start, goal, t: float) -> np.ndarray | None:
+        """An OMPL path (N, 2) in the frame from the car (or the passable cell ``start``
+        (row, col) nearest it) to ``goal`` through known free space, or None."""
+        cell = tuple(int(v[0]) for v in grid.world_to_cell(car.pose[None, :2]))
+        begin = car.pose[:2] if cell == start else grid.cell_to_world(*start)
+        try:
+            result = plan_path(grid, tuple(begin), tuple(goal), planner="rrtconnect",
+                               radius=CAR_RADIUS, margin=MARGIN, time_limit=PLAN_TIME,
+                               seed=(self.seed + self.decisions) % (2**31 - 2))  # fmt: skip
+        except FleetslamError:
+            return None
+        return result.path[:, :2]
+
+    def send(
+        self, car: CarView, frame: DecisionFrame, path: np.ndarray, goal, t: float, rec
+    ) -> None:
+        """Give the car its path: into its own map frame (the inverse of the merger's
+        transform), then the world (its start pose) for the driver."""
+        back = car.to_frame.inverse()
+        path_world = se2.transform_points(car.robot.start_pose, back.apply(path))
+        self.sim.set_driver(
+            car.robot.name, PurePursuit(waypoints(path_world, GOAL_SPACING), car.explorer.speed)
+        )
+        explorer = car.explorer
+        explorer.mission = Mission(back.apply(goal[None])[0], frame.key, t, car.bumps, path_world)
+        explorer.holding = False
+        explorer.goals += 1
+        rec.explore_goal(explorer.name, path_world, se2.transform_points(frame.world, goal[None]))
+
+    def hold(self, explorer: Explorer, t: float, rec) -> None:
+        """No frontier left that the car can reach: it stops where it is."""
+        if explorer.holding:
+            return
+        car = self.sim.cars[explorer.name]
+        self.sim.set_driver(explorer.name, PurePursuit([car.true_pose[:2]], explorer.speed))
+        explorer.holding = True
+        rec.explore_event(f"{explorer.name}: no frontier it can reach, holding", "INFO")
+
+    # --- coverage --------------------------------------------------------------------------
+    def global_maps(self) -> list[tuple[OccupancyMap, np.ndarray]]:
+        """The maps coverage is scored on, each with its frame's pose in the world: the merged
+        global map (placed by the reference car's start pose), or without a merger every
+        car's own map (placed by its start pose)."""
+        if self.merger is not None:
+            result = self.merger.result
+            if result is None:
+                return []
+            return [(result.global_map, self.merger.reference.start_pose)]
+        return [(grid, r.start_pose) for r in self.robots.values() if (grid := r.map()) is not None]
+
+    def measure(self, t: float) -> float:
+        """Measure coverage now; note the first time it reaches 90 % and ``until_coverage``."""
+        self.coverage = self.coverage_meter.measure(self.global_maps())
+        if self.time_to_90 is None and self.coverage >= TIME_TO_COVERAGE:
+            self.time_to_90 = t
+        if self.until is not None and self.finished_at is None and self.coverage >= self.until:
+            self.finished_at = t
+        return self.coverage
+
+    def metrics(self) -> dict:
+        """The ``exploration`` entry of metrics.json (coverage measured again: the last merge
+        may have come in since)."""
+        self.measure(self.sim.t)
+        return {
+            "coverage": self.coverage,
+            "time_to_90_s": self.time_to_90,
+            "distance_m": float(sum(self.sim.cars[n].distance_m for n in self.explorers)),
+            "until_coverage": self.until,
+            "finished_at_s": self.finished_at,
+            "robots": {
+                name: {
+                    "goals": e.goals,
+                    "replans": e.replans,
+                    "holding": e.holding,
+                    "distance_m": float(self.sim.cars[name].distance_m),
+                }
+                for name, e in self.explorers.items()
+            },
+        }
