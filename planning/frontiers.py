@@ -71,14 +71,15 @@ def fuse_coarse(
     """The grids ``sources`` (each with its transform from its own map frame into a common
     frame) fused into one axis-aligned grid of ``resolution`` m/cell in that frame, covering
     them all. Each source is first reduced to blocks of k x k cells (k the largest whole
-    number of its cells per coarse cell), each block taking the strongest category of its
-    cells: occupied over free over undecided over unknown (``categories`` with
-    ``free_below``); every known block is then dropped, by its centre, into the coarse cell it
-    falls in, which again keeps the strongest category it received. So a wall one fine cell
-    thick stays closed at any coarser resolution and under any rotation (block centres are at
-    most one coarse cell apart), and a car's newer map opens what an older global map still
-    has unknown; a free cell is free in at least one source and occupied in none. Returns
-    probabilities 1 (occupied), 0 (free), 0.5 (undecided) and NaN (unknown)."""
+    number of its cells per half coarse cell; a block larger than that is sampled at several
+    points), each block taking the strongest category of its cells: occupied over free over
+    undecided over unknown (``categories`` with ``free_below``); every sample is then dropped
+    into the coarse cell it falls in, which again keeps the strongest category it received.
+    So a wall one fine cell thick stays closed (8-connected) at any coarser resolution and
+    under any rotation (samples are at most half a coarse cell apart), and a car's newer map
+    opens what an older global map still has unknown; a free cell is free in at least one
+    source and occupied in none. Returns probabilities 1 (occupied), 0 (free), 0.5
+    (undecided) and NaN (unknown)."""
     clouds = [_known_blocks(grid, transform, resolution, free_below) for grid, transform in sources]
     x = np.concatenate([c[0] for c in clouds] + [np.zeros(0)])
     y = np.concatenate([c[1] for c in clouds] + [np.zeros(0)])
@@ -103,7 +104,10 @@ def _known_blocks(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(x, y, category) of the known blocks of ``grid`` (``fuse_coarse``), x and y the blocks'
     centres in the common frame (metres)."""
-    k = max(1, math.floor(resolution / grid.resolution + 1e-9))
+    # samples at most half a coarse cell apart: a square lattice of spacing d leaves no empty
+    # square wider than d sqrt(2), so every coarse cell inside the map gets one, turned or not
+    k = max(1, math.floor(resolution / (2 * grid.resolution) + 1e-9))
+    m = math.ceil(k * grid.resolution / (resolution / 2) - 1e-9)  # samples a block, per axis
     cats = categories(grid, free_below)
     h, w = cats.shape
     padded = np.zeros((-(-h // k) * k, -(-w // k) * k), np.uint8)  # UNKNOWN beyond the edge
@@ -115,13 +119,16 @@ def _known_blocks(
     rows, cols = np.nonzero(blocks)
     # block centres in the grid's frame, then the common frame: written out, not as a matrix
     # product (numpy hands small products to multi-threaded BLAS, slow on busy cores)
-    u = (cols * k + k / 2) * grid.resolution
-    v = (h - rows * k - k / 2) * grid.resolution
+    offsets = ((np.arange(m) + 0.5) / m - 0.5) * k  # in cells, round the block's centre
+    du, dv = (np.repeat(offsets, m), np.tile(offsets, m)) if m > 1 else (np.zeros(1),) * 2
+    u = ((cols[:, None] * k + k / 2 + du) * grid.resolution).ravel()
+    v = ((h - rows[:, None] * k - k / 2 + dv) * grid.resolution).ravel()
     ox, oy, yaw = grid.origin
     gx = ox + math.cos(yaw) * u - math.sin(yaw) * v
     gy = oy + math.sin(yaw) * u + math.cos(yaw) * v
     c, s = transform.scale * math.cos(transform.theta), transform.scale * math.sin(transform.theta)
-    return transform.x + c * gx - s * gy, transform.y + s * gx + c * gy, blocks[rows, cols]
+    cats = np.repeat(blocks[rows, cols], len(du))
+    return transform.x + c * gx - s * gy, transform.y + s * gx + c * gy, cats
 
 
 def with_obstacles(grid: OccupancyMap, points, radius: float) -> OccupancyMap:

@@ -52,6 +52,11 @@ from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.occupancy_map import OccupancyMap
 
 EXPLORE_PERIOD = 1.0  # simulated s between the central node's decisions
+PLACEMENT_AGREE_M = 0.3  # m: two merges place a car alike (its placement is trusted)
+PLACEMENT_AGREE_DEG = 2.0  # degrees
+GUARD_PERIOD = 0.2  # simulated s between checks that no car drives into another
+GUARD_AHEAD = 2.5  # m of a car's path ahead that must keep GUARD_GAP from the other cars
+GUARD_GAP = 0.7  # m between path and another car's centre (two half-lengths and a margin)
 COVERAGE_PERIOD = 2.0  # simulated s between coverage measurements
 DECISION_RESOLUTION = 0.1  # m/cell of the fused map the decisions are made on
 COVERAGE_RESOLUTION = 0.1  # m/cell of the truth raster coverage is scored on
@@ -60,6 +65,8 @@ COVERAGE_RESOLUTION = 0.1  # m/cell of the truth raster coverage is scored on
 DECISION_FREE = 0.5
 CAR_RADIUS = 0.3  # m: the disk the planner keeps clear (a QCar is 0.42 x 0.19 m)
 MARGIN = 0.05  # m: kept beyond the radius, as plan_path's default
+# m: the margin tried first, for the merge and SLAM errors that move a path in the world
+COMFORT_MARGIN = 0.15
 OTHER_CAR_RADIUS = 0.45  # m: the disk round another car's estimated position that is blocked
 BETA = 0.3  # m^2 of expected new area a metre of travel is worth less
 GAIN_RADIUS = 2.0  # m: half-side of the square whose unknown area is a frontier's gain
@@ -73,21 +80,39 @@ STUCK_DISTANCE = 1.0  # m
 BLACKLIST_SECONDS = 30.0  # a goal a car got stuck at or bumped on is skipped this long
 SEEN_BLACKLIST_SECONDS = 120.0  # a goal reached whose frontier did not go away: this long
 BLACKLIST_RADIUS = 1.0  # m round a blacklisted goal
+BACK_OFF_SECONDS = 1.0  # after a bump the car backs off this long
+BACK_OFF_SPEED = 0.3  # m/s
 GOAL_SPACING = 0.2  # m between the pure-pursuit waypoints of a path
 TIME_TO_COVERAGE = 0.9  # time_to_90_s: the first time coverage reaches this
+
+
+class BackUp:
+    """A driver that backs straight off what the car bumped into: BACK_OFF_SECONDS at
+    BACK_OFF_SPEED, reversing (``backwards``) after a bump driving forwards, else forwards."""
+
+    def __init__(self, backwards: bool = True):
+        self.sign = -1.0 if backwards else 1.0
+        self.until: float | None = None
+        self.finished = False
+
+    def command(self, t: float, pose) -> tuple[float, float]:
+        if self.until is None:
+            self.until = t + BACK_OFF_SECONDS
+        self.finished = t >= self.until
+        return (0.0, 0.0) if self.finished else (self.sign * BACK_OFF_SPEED, 0.0)
 
 
 @dataclass
 class Mission:
     """A car's current goal: ``goal`` (x, y) in its own map frame (metres), chosen in decision
     frame ``frame`` (``"global"`` or the car's name) at ``since`` s, when the car had ``bumps``
-    collisions; the path it drives (world frame, for the recording)."""
+    collisions; ``path`` (N, 2), the path it drives, in its own map frame."""
 
     goal: np.ndarray
     frame: str
     since: float
     bumps: int
-    path_world: np.ndarray
+    path: np.ndarray
 
 
 @dataclass
@@ -144,6 +169,25 @@ class DecisionFrame:
     world: np.ndarray
     sources: list[tuple[OccupancyMap, Similarity2D]]
     cars: list[CarView]
+
+
+def agree(a: Similarity2D, b: Similarity2D) -> bool:
+    """Whether two placements of a map agree: their translations within PLACEMENT_AGREE_M
+    metres and their rotations within PLACEMENT_AGREE_DEG degrees."""
+    turn = abs(float(se2.wrap_angle(a.theta - b.theta)))
+    return (
+        np.hypot(a.x - b.x, a.y - b.y) <= PLACEMENT_AGREE_M
+        and np.degrees(turn) <= PLACEMENT_AGREE_DEG
+    )
+
+
+def path_ahead(path: np.ndarray, position: np.ndarray, distance: float) -> np.ndarray:
+    """The points (M, 2) of ``path`` (N, 2) from the one nearest ``position`` (x, y) on, up
+    to ``distance`` metres along it (one frame, metres)."""
+    start = int(np.argmin(np.linalg.norm(path - position, axis=1)))
+    rest = path[start:]
+    along = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(rest, axis=0), axis=1))]
+    return rest[along <= distance]
 
 
 class CoverageMeter:
@@ -213,6 +257,9 @@ class ExplorationStage:
         self.finished_at: float | None = None
         self.blacklist: list[Blacklisted] = []
         self.next_decision, self.next_coverage, self.decisions = 0.0, 0.0, 0
+        self.next_guard = 0.0
+        # by car: (the global map of the merge it was last seen in, its transform, trusted)
+        self.placements: dict[str, tuple[OccupancyMap, Similarity2D, bool]] = {}
 
     @classmethod
     def of(cls, scenario: Scenario, *args, **kwargs) -> ExplorationStage | None:
@@ -227,7 +274,11 @@ class ExplorationStage:
 
     # --- the step ------------------------------------------------------------------------------
     def step(self, t: float, rec) -> None:
-        """Decide (every EXPLORE_PERIOD) and measure coverage (every COVERAGE_PERIOD)."""
+        """Guard (every GUARD_PERIOD), decide (every EXPLORE_PERIOD) and measure coverage
+        (every COVERAGE_PERIOD)."""
+        if t + 1e-9 >= self.next_guard:
+            self.next_guard = t + GUARD_PERIOD
+            self.guard(rec)
         if t + 1e-9 >= self.next_decision:
             self.next_decision = t + EXPLORE_PERIOD
             self.decisions += 1
@@ -237,6 +288,47 @@ class ExplorationStage:
         if t + 1e-9 >= self.next_coverage:
             self.next_coverage = t + COVERAGE_PERIOD
             self.measure(t)
+
+    def guard(self, rec) -> None:
+        """Stop a car whose path runs into another car within GUARD_AHEAD metres: the central
+        node knows where the merged cars are (their SLAM poses on the global map), and the
+        next decision plans round the stopped one. Unmerged cars share no frame: no guard."""
+        if self.merger is None:
+            return
+        placed = {}  # every merged car, exploring or not: its map -> global transform
+        for name in self.robots:
+            if (where := self.trusted_placement(name)) is not None:
+                placed[name] = where[1]
+        positions = {
+            name: t.apply(np.asarray(self.robots[name].slam.pose[None, :2], float))[0]
+            for name, t in placed.items()
+        }
+        for name in [n for n in self.explorers if n in placed]:
+            to_global, mission = placed[name], self.explorers[name].mission
+            others = [p for n, p in positions.items() if n != name]
+            if mission is None or mission.frame != "global" or not others:
+                continue
+            ahead = path_ahead(to_global.apply(mission.path), positions[name], GUARD_AHEAD)
+            gaps = np.linalg.norm(ahead[:, None, :] - np.array(others)[None], axis=2)
+            if gaps.size and gaps.min() < GUARD_GAP:
+                self.explorers[name].mission = None
+                self.hold(self.explorers[name], rec, f"{name}: a car ahead, stopping")
+
+    def trusted_placement(self, name: str) -> tuple | None:
+        """The runner's placement of car ``name`` on the global map once two merges in a row
+        agree on it (within PLACEMENT_AGREE_M and PLACEMENT_AGREE_DEG), else None: a false
+        merge of small early maps (a symmetric hall) rarely repeats itself, and a car sent
+        by a wrong placement drives blind."""
+        placed = self.placement(name)
+        if placed is None:
+            self.placements.pop(name, None)
+            return None
+        global_map, transform, _ = placed
+        seen = self.placements.get(name)
+        if seen is None or seen[0] is not global_map:  # a new merge result
+            trusted = seen is not None and agree(seen[1], transform)
+            self.placements[name] = (global_map, transform, trusted)
+        return placed if self.placements[name][2] else None
 
     def frames(self, t: float) -> list[DecisionFrame]:
         """The decision frames now: one for the merged cars (the global map and their own
@@ -249,7 +341,7 @@ class ExplorationStage:
             if grid is None or not robot.faults.joined(t):
                 continue
             explorer.track.append((t, np.asarray(robot.slam.pose[:2], float)))
-            placed = self.placement(name) if self.merger is not None else None
+            placed = self.trusted_placement(name) if self.merger is not None else None
             if placed is None:
                 view = self.view(explorer, robot, Similarity2D())
                 out.append(DecisionFrame(name, robot.start_pose, [(grid, Similarity2D())], [view]))
@@ -327,23 +419,33 @@ class ExplorationStage:
             taken.append(goals[f])
             waiting.remove(i)
         for i in waiting:
-            self.hold(needy[i].explorer, t, rec)
+            self.hold(needy[i].explorer, rec)
 
     def needs_goal(self, car: CarView, frame: DecisionFrame, grid: OccupancyMap,
                    frontier: np.ndarray, t: float, rec) -> bool:  # fmt: skip
         """Whether ``car`` needs a new goal now: it has none; it arrived (a frontier still there
         is blacklisted: it stays unseen from its goal); its frontier is gone; it is stuck or
-        bumped into something (the goal is blacklisted for a while); or it was merged since
-        (the goal was chosen on its own map)."""
+        bumped into something (the goal is blacklisted for a while; after a bump the car first
+        backs off, ``BackUp``, and needs its goal when that is done); or its decision map
+        changed (merged, or its placement no longer trusted)."""
         explorer, mission = car.explorer, car.explorer.mission
+        driver = self.sim.cars[explorer.name].driver
         if mission is None:
-            return True
+            return not isinstance(driver, BackUp) or driver.finished
+        if car.bumps > mission.bumps:  # off the wall (or car) first, then a new goal
+            self.blacklist.append(Blacklisted(explorer.name, mission.goal, t + BLACKLIST_SECONDS))
+            explorer.replans += 1
+            backwards = self.sim.cars[explorer.name].speed >= 0
+            self.sim.set_driver(explorer.name, BackUp(backwards))
+            rec.explore_event(f"{explorer.name}: bumped, backing off and re-planning", "WARN")
+            self.end_mission(explorer)
+            return False
         goal = car.to_frame.apply(mission.goal[None])[0]
         near = self.frontier_near(grid, frontier, goal)
         reason = None
         if mission.frame != frame.key:
-            reason = "placed on the global map"
-        elif self.sim.cars[explorer.name].driver.finished:
+            reason = "its decision map changed"
+        elif driver.finished:
             if near:
                 self.blacklist.append(
                     Blacklisted(explorer.name, mission.goal, t + SEEN_BLACKLIST_SECONDS)
@@ -353,11 +455,9 @@ class ExplorationStage:
             return self.end_mission(explorer)
         elif explorer.stuck(t):
             reason = "stuck"
-        elif car.bumps > mission.bumps:
-            reason = "bumped"
         if reason is None:
             return False
-        if reason != "placed on the global map":
+        if reason == "stuck":
             self.blacklist.append(Blacklisted(explorer.name, mission.goal, t + BLACKLIST_SECONDS))
             explorer.replans += 1
         rec.explore_event(f"{explorer.name}: {reason}, re-planning", "WARN")
@@ -389,16 +489,29 @@ class ExplorationStage:
 
     def plan(self, grid: OccupancyMap, car: CarView, start, goal, t: float) -> np.ndarray | None:
         """An OMPL path (N, 2) in the frame from the car (or the passable cell ``start``
-        (row, col) nearest it) to ``goal`` through known free space, or None."""
+        (row, col) nearest it) to ``goal`` through known free space, or None. First a forward
+        (Dubins) path from the car's heading, which pure pursuit follows without swinging its
+        nose into a wall when the goal lies behind it, then a straight-line (R^2) one, which
+        pure pursuit meets with a K-turn or a full-lock turn; both with COMFORT_MARGIN (a path
+        in the world is off by the merge's error), and last an R^2 path with the plain MARGIN
+        (a door, a narrow passage)."""
         cell = tuple(int(v[0]) for v in grid.world_to_cell(car.pose[None, :2]))
-        begin = car.pose[:2] if cell == start else grid.cell_to_world(*start)
-        try:
-            result = plan_path(grid, tuple(begin), tuple(goal), planner="rrtconnect",
-                               radius=CAR_RADIUS, margin=MARGIN, time_limit=PLAN_TIME,
-                               seed=(self.seed + self.decisions) % (2**31 - 2))  # fmt: skip
-        except FleetslamError:
-            return None
-        return result.path[:, :2]
+        begin = tuple(car.pose[:2] if cell == start else grid.cell_to_world(*start))
+        attempts = (
+            ("dubins", "rrt", (*begin, car.pose[2]), COMFORT_MARGIN),
+            ("r2", "rrtconnect", begin, COMFORT_MARGIN),
+            ("r2", "rrtconnect", begin, MARGIN),
+        )
+        seed = (self.seed + self.decisions) % (2**31 - 2)
+        for space, planner, origin, margin in attempts:
+            try:
+                result = plan_path(grid, origin, tuple(goal), planner=planner, space=space,
+                                   radius=CAR_RADIUS, margin=margin, time_limit=PLAN_TIME,
+                                   seed=seed)  # fmt: skip
+            except FleetslamError:
+                continue
+            return result.path[:, :2]
+        return None
 
     def send(
         self, car: CarView, frame: DecisionFrame, path: np.ndarray, goal, t: float, rec
@@ -406,24 +519,25 @@ class ExplorationStage:
         """Give the car its path: into its own map frame (the inverse of the merger's
         transform), then the world (its start pose) for the driver."""
         back = car.to_frame.inverse()
-        path_world = se2.transform_points(car.robot.start_pose, back.apply(path))
+        path_world = se2.transform_points(car.robot.start_pose, back.apply(path))  # the driver
         self.sim.set_driver(
             car.robot.name, PurePursuit(waypoints(path_world, GOAL_SPACING), car.explorer.speed)
         )
         explorer = car.explorer
-        explorer.mission = Mission(back.apply(goal[None])[0], frame.key, t, car.bumps, path_world)
+        own_path = back.apply(path)
+        explorer.mission = Mission(back.apply(goal[None])[0], frame.key, t, car.bumps, own_path)
         explorer.holding = False
         explorer.goals += 1
         rec.explore_goal(explorer.name, path_world, se2.transform_points(frame.world, goal[None]))
 
-    def hold(self, explorer: Explorer, t: float, rec) -> None:
-        """No frontier left that the car can reach: it stops where it is."""
+    def hold(self, explorer: Explorer, rec, why: str | None = None) -> None:
+        """Stop the car where it is: no frontier is left that it can reach (or ``why``)."""
         if explorer.holding:
             return
         car = self.sim.cars[explorer.name]
         self.sim.set_driver(explorer.name, PurePursuit([car.true_pose[:2]], explorer.speed))
         explorer.holding = True
-        rec.explore_event(f"{explorer.name}: no frontier it can reach, holding", "INFO")
+        rec.explore_event(why or f"{explorer.name}: no frontier it can reach, holding", "INFO")
 
     # --- coverage --------------------------------------------------------------------------
     def global_maps(self) -> list[tuple[OccupancyMap, np.ndarray]]:
