@@ -2,7 +2,9 @@
 
 Issue 13: in warehouse_6qcars two cars met head-on in an aisle and stalled after 3.3 m each, so
 their maps stopped growing. Only the simulation runs here (no SLAM, no merging, no plan, no
-recording), so a scenario takes seconds.
+recording), so a scenario takes seconds. Cars that explore (``route: explore``) decide on
+their SLAM maps and the merged map, so a scenario with them keeps both and is driven for
+EXPLORE_SECONDS: its explorers must not meet either, and must get somewhere.
 """
 
 import numpy as np
@@ -13,6 +15,8 @@ from fleetslam.scenarios.schema import RobotSpec, builtin_scenarios, load_scenar
 
 COVERED = 0.8  # the share of its route's length (m) a car must drive within the duration
 SLOW = {"campus_24qcars"}  # many cars: tens of seconds even without SLAM
+EXPLORE_SECONDS = 60.0  # simulated s an exploring scenario is driven (with SLAM and merging)
+EXPLORED = 10.0  # m each exploring car drives at least in that time
 
 
 def route_length(robot: RobotSpec) -> float:
@@ -30,8 +34,13 @@ def drive_only(name: str, tmp_path):
     spec, path = load_scenario(name)
     if spec.world.map is not None and not (path.parent / spec.world.map).is_file():
         pytest.skip(f"{name}: its map {spec.world.map} is not here")
-    robots = [r.model_copy(update={"slam": None}) for r in spec.robots]
-    bare = spec.model_copy(update={"robots": robots, "merge": None, "plan": None})
+    if any(r.explores for r in spec.robots):
+        robots = [r if r.explores else r.model_copy(update={"slam": None}) for r in spec.robots]
+        duration = min(spec.duration, EXPLORE_SECONDS)
+        bare = spec.model_copy(update={"robots": robots, "plan": None, "duration": duration})
+    else:
+        robots = [r.model_copy(update={"slam": None}) for r in spec.robots]
+        bare = spec.model_copy(update={"robots": robots, "merge": None, "plan": None})
     result = run_scenario(bare, tmp_path / "run", path.parent, record=False)
     return spec, result.metrics["robots"]
 
@@ -47,11 +56,15 @@ def test_cars_cover_their_routes_without_meeting(name, tmp_path):
     """No car touches another; every car drives >= 80 % of its route's length within the
     scenario's duration (a late joiner in the time left after it joins) without touching a
     wall. A kidnapped car is carried off its route (office_faults' qcar4 also drives into a
-    wall on purpose first): for it only the first holds."""
+    wall on purpose first): for it only the first holds. An exploring car has no route: it
+    drives EXPLORED metres at least (it may bump a wall: it backs off and re-plans)."""
     spec, metrics = drive_only(name, tmp_path)
     for robot in spec.robots:
         m = metrics[robot.name]
         assert m["car_collisions"] == 0, f"{name}: {robot.name} ran into another car"
+        if robot.explores:
+            assert m["distance_m"] >= EXPLORED, f"{name}: {robot.name} explored {m['distance_m']} m"
+            continue
         if robot.faults.kidnap is not None or robot.route is None:
             continue
         assert m["collisions"] == 0, f"{name}: {robot.name} touched a wall"

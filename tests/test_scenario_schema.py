@@ -77,7 +77,8 @@ def test_builtin_routes_clear_the_walls():
             continue  # a real map from ../shared/data that is not here
         walls = world_walls(spec, path.parent)
         for robot in spec.robots:
-            if robot.route is None or (name, robot.name) == ("office_faults", "qcar4"):
+            on_purpose = (name, robot.name) == ("office_faults", "qcar4")
+            if not isinstance(robot.route, list) or on_purpose:  # none, or route: explore
                 continue
             route = [robot.start[:2], *robot.route]
             assert route_clearance(walls, route, closed=robot.loop_route) >= 0.3, (name, robot.name)
