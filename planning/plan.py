@@ -20,6 +20,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import ompl.base as ob
 import ompl.geometric as og
 import ompl.util as ou
 
@@ -36,6 +37,7 @@ PLAN_FAILED = 3  # exit code of a well-formed request that cannot be met
 MOTION_STEP_CELLS = 0.5  # OMPL checks states this far apart along motions, in cells
 VERIFY_STEP_CELLS = 0.25  # the final path is verified and measured this densely, in cells
 MAX_TIME_S = 3600.0  # a planning time limit beyond an hour is a typo, not a request
+MAX_ITERATIONS = 10**8  # planner iterations: hours of search
 MAX_LENGTH_M = 1000.0  # radius, margin, turning radius: larger is no robot on any map
 
 
@@ -82,6 +84,7 @@ def plan_path(
     allow_unknown: bool = False,
     turning_radius: float = QCAR_TURNING_RADIUS_M,
     planner_range: float | None = None,
+    iterations: int | None = None,
 ) -> PlanResult:
     """Plan from ``start`` to ``goal`` ((x, y) or (x, y, yaw), map frame, metres and radians;
     yaw is ignored in ``r2``; in the other spaces a start or goal without yaw gets the heading
@@ -90,7 +93,10 @@ def plan_path(
     ``turning_radius`` (metres) is used by the car spaces only. ``planner_range`` (metres) is
     the longest motion the tree grows in one step (None: OMPL's default, a fifth of the map's
     extent). Deterministic for a given ``seed`` as long as the planner stops at its first
-    solution (rrt, rrtconnect); rrtstar improves its path until ``time_limit``.
+    solution (rrt, rrtconnect) before ``time_limit``; rrtstar improves its path until then.
+    ``iterations`` (None: unbounded) stops each planner call after that many iterations
+    instead of after ``time_limit`` s: the same plan for the same seed however loaded the
+    machine is (runs use it: a plan cut short by a busy CPU would change a run).
 
     Raises FleetslamError with exit code 3 when the start or goal is outside the map, blocked or
     too close to an obstacle, or when no path is found within ``time_limit`` seconds; exit code 2
@@ -105,6 +111,12 @@ def plan_path(
         raise FleetslamError(f"seed must be an integer 0..2147483646, got {seed!r}")
     if planner_range is not None:
         planner_range = number(planner_range, "planner range", 0, MAX_LENGTH_M, True, " m")
+    if iterations is not None and not (
+        isinstance(iterations, int | np.integer) and 0 < iterations <= MAX_ITERATIONS
+    ):
+        raise FleetslamError(
+            f"iterations must be an integer 1..{MAX_ITERATIONS}, got {iterations!r}"
+        )
 
     required = radius + margin
     step = VERIFY_STEP_CELLS * grid.resolution
@@ -121,18 +133,21 @@ def plan_path(
         _check_endpoint(grid, cell_clear, required + slack, pose, name, allow_unknown)
     _check_connected(grid, valid, start, goal, required)
 
+    within = f"{time_limit:g} s" if iterations is None else f"{iterations} iterations"
     no_path = FleetslamError(
-        f"no path from start to goal found by {planner} in {space} within {time_limit:g} s; "
+        f"no path from start to goal found by {planner} in {space} within {within}; "
         "raise --time, lower --radius, or try --planner rrtconnect",
         PLAN_FAILED,
     )
     if kind.has_yaw and (len(start) == 2 or len(goal) == 2):
-        start, goal = _guess_headings(grid, valid, start, goal, time_limit, seed, planner_range)
+        stop = _stop(time_limit, iterations)
+        start, goal = _guess_headings(grid, valid, start, goal, stop, seed, planner_range)
         if start is None:
             raise no_path
     remaining = time_limit - (time.perf_counter() - t0)
-    options = (remaining, seed, turning_radius, planner_range)
-    candidates = _solve(grid, valid, kind, planner, start, goal, *options) if remaining > 0 else []
+    options = (_stop(remaining, iterations), seed, turning_radius, planner_range)
+    go = remaining > 0 or iterations is not None
+    candidates = _solve(grid, valid, kind, planner, start, goal, *options) if go else []
     if not candidates:
         raise no_path
     path = next((p for p in candidates if _clear(grid, blocked, p, step, required)), None)
@@ -259,13 +274,26 @@ def _clear(grid, blocked, path, step, required) -> bool:
     return min_clearance(grid, blocked, samples) >= required
 
 
-def _guess_headings(grid, valid, start, goal, time_limit, seed, reach):
+def _stop(seconds: float, iterations: int | None):
+    """What OMPL's solve stops on: ``seconds`` of wall-clock time, or, given ``iterations``,
+    a condition that becomes true at its ``iterations``-th evaluation (the planners evaluate it
+    once per iteration)."""
+    if iterations is None:
+        return float(seconds)
+    left = [int(iterations)]
+
+    def done() -> bool:
+        left[0] -= 1
+        return left[0] < 0
+
+    return ob.PlannerTerminationCondition(done)
+
+
+def _guess_headings(grid, valid, start, goal, stop, seed, reach):
     """Start and goal with a heading each: one given without is set along the first or last
     leg of a quick R^2 plan (rrtconnect), the way a car would naturally leave or arrive.
     (None, None) when the R^2 plan fails."""
-    guide = _solve(
-        grid, valid, SPACES["r2"], "rrtconnect", start, goal, time_limit, seed, 1.0, reach
-    )
+    guide = _solve(grid, valid, SPACES["r2"], "rrtconnect", start, goal, stop, seed, 1.0, reach)
     if not guide:
         return None, None
     first, last = guide[0][1] - guide[0][0], guide[0][-1] - guide[0][-2]
@@ -311,9 +339,10 @@ def _validity_checker(grid: OccupancyMap, valid: np.ndarray, has_yaw: bool):
     return pose_valid if has_yaw else point_valid
 
 
-def _solve(grid, valid, kind: SpaceKind, planner, start, goal, time_limit, seed, rho, reach):
+def _solve(grid, valid, kind: SpaceKind, planner, start, goal, stop, seed, rho, reach):
     """Candidate paths (M, 2 or 3) arrays, best first: the simplified solution, then the raw one;
-    [] if no exact solution. All OMPL objects stay local so none outlives the call."""
+    [] if no exact solution. ``stop``: seconds or a termination condition (``_stop``). All OMPL
+    objects stay local so none outlives the call."""
     _seed_ompl(seed)
     space = make_space(kind, grid.extent(), rho)
     ss = og.SimpleSetup(space)
@@ -329,7 +358,7 @@ def _solve(grid, valid, kind: SpaceKind, planner, start, goal, time_limit, seed,
     if reach is not None:
         algorithm.setRange(float(reach))
     ss.setPlanner(algorithm)
-    ss.solve(float(time_limit))
+    ss.solve(stop)
     if not ss.haveExactSolutionPath():
         return []
     raw = og.PathGeometric(ss.getSolutionPath())

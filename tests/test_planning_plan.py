@@ -235,10 +235,23 @@ def test_no_path_within_the_time_exits_3():
     code3(grid, at(grid, *START), at(grid, *GOAL), "no path", time_limit=1e-4)
 
 
+def test_an_iteration_budget_plans_alike_however_long_it_takes():
+    # A busy CPU must not change a run: the budget counts iterations, not seconds, so a time
+    # limit too short for the search does not cut it short.
+    grid = room_map()
+    start, goal = at(grid, *START), at(grid, *GOAL)
+    a = plan_path(grid, start, goal, space="dubins", seed=7, iterations=5000).path
+    b = plan_path(grid, start, goal, space="dubins", seed=7, iterations=5000, time_limit=1e-4)
+    np.testing.assert_array_equal(a, b.path)
+    code3(grid, start, goal, "within 3 iterations", iterations=3)
+
+
 @pytest.mark.parametrize(
     "kw, match",
     [
         ({"planner": "rrtt"}, "did you mean 'rrt'"),
+        ({"iterations": 0}, "iterations"),
+        ({"iterations": 2.5}, "iterations"),
         ({"space": "se3"}, "unknown state space"),
         ({"radius": -1.0}, "radius"),
         ({"time_limit": 0.0}, "time limit"),
