@@ -73,7 +73,9 @@ GAIN_RADIUS = 2.0  # m: half-side of the square whose unknown area is a frontier
 REACH = 1.5  # m: a frontier's goal is at most this far from it through free space
 MIN_FRONTIER_CELLS = 3  # smaller frontiers (0.3 m) are noise at the edge of a wall
 SNAP = 0.6  # m: a car too near a wall or another car starts from a passable cell this near
-PLAN_TIME = 0.25  # s of OMPL time per attempt
+# OMPL iterations per attempt (a few hundredths of a second here): counted, not timed, so that
+# a busy CPU does not change the run
+PLAN_ITERATIONS = 20_000
 PLAN_TRIES = 4  # planning attempts per car and decision (then the next decision)
 STUCK_SECONDS = 8.0  # a car that moved less than STUCK_DISTANCE in this long is stuck
 STUCK_DISTANCE = 1.0  # m
@@ -506,7 +508,7 @@ class ExplorationStage:
         for space, planner, origin, margin in attempts:
             try:
                 result = plan_path(grid, origin, tuple(goal), planner=planner, space=space,
-                                   radius=CAR_RADIUS, margin=margin, time_limit=PLAN_TIME,
+                                   radius=CAR_RADIUS, margin=margin, iterations=PLAN_ITERATIONS,
                                    seed=seed)  # fmt: skip
             except FleetslamError:
                 continue
