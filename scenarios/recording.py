@@ -80,7 +80,7 @@ def blueprint(robots: list[str]) -> rrb.Blueprint:
     world = rrb.Spatial3DView(
         name="world",
         origin="/",
-        contents=["world/**", "plan/**", "explore/**"],
+        contents=["world/**", "plan/**", "explore/**", "search/**"],
         eye_controls=top_down,
     )
     global_view = rrb.Spatial3DView(
@@ -106,7 +106,13 @@ def blueprint(robots: list[str]) -> rrb.Blueprint:
     events = rrb.TextLogView(
         name="events",
         origin="/",
-        contents=["events/**", "merge/events/**", "plan/events/**", "explore/events/**"],
+        contents=[
+            "events/**",
+            "merge/events/**",
+            "plan/events/**",
+            "explore/events/**",
+            "search/events/**",
+        ],
     )
     return rrb.Blueprint(
         rrb.Vertical(
@@ -440,6 +446,38 @@ class Recording:
 
     def explore_event(self, message: str, level: str = "INFO") -> None:
         self.text("explore/events", message, level)
+
+    def search_start(self, target_world, searchers: list[str]) -> None:
+        """The target search switched on: the target (static, ``search/target``) and the
+        searchers' colours (after the mapping robots') and series styles."""
+        for name in searchers:
+            self.colours.setdefault(name, robot_colour(len(self.colours)))
+            for quantity in ("signal_dbm", "localization_error_m"):
+                self.series_style(quantity, name)
+        self.rec.log(
+            "search/target",
+            rr.Points3D(_xyz(target_world), radii=0.25, colors=(220, 0, 0), labels=["target"]),
+            static=True,
+        )
+
+    def searcher(self, robot: str, true_pose, localized_world, signal_dbm: float,
+                 error_m: float) -> None:  # fmt: skip
+        """A searcher's lidar turn: its true pose (``world/<robot>/pose``), the central node's
+        localized pose in the world (``world/<robot>/estimate``, None while not localized) and
+        its error (m), the signal it read (dBm): ``metrics/{signal_dbm,localization_error_m}``."""
+        self.robot_pose(robot, true_pose)
+        if localized_world is not None:
+            self.robot_pose(robot, localized_world, "estimate")
+            self.scalar("localization_error_m", robot, error_m)
+        self.scalar("signal_dbm", robot, signal_dbm)
+
+    def search_goals(self, goals_world, best_world) -> None:
+        """An iteration's goals (N, 2) and the swarm's best reading's position (world frame)."""
+        self.points("search/goals", goals_world, (255, 0, 255), radius=0.15)
+        self.points("search/best", best_world, (255, 215, 0), radius=0.2)
+
+    def search_event(self, message: str, level: str = "INFO") -> None:
+        self.text("search/events", message, level)
 
     def close(self) -> None:
         """Send the rows held and flush everything to the file; safe to call twice."""

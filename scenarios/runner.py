@@ -35,6 +35,7 @@ from fleetslam.scenarios.plan_stage import PlanStage
 from fleetslam.scenarios.recording import NullRecording, Recording
 from fleetslam.scenarios.robot import RobotRun
 from fleetslam.scenarios.schema import Scenario
+from fleetslam.scenarios.search import GlobalMap, SearchStage
 from fleetslam.scenarios.signals import StopRequest, signals_held
 from fleetslam.scenarios.world import build_world
 from fleetslam.sim.drivers import PurePursuit
@@ -165,6 +166,7 @@ class Runner:
         self.explorer = ExplorationStage.of(
             scenario, self.robots, self.sim, self.walls, self.global_placement, self.merger
         )
+        self.search = SearchStage.of(scenario, self.sim, self.walls)
         self.wall_seconds = 0.0
         self.error: str | None = None
         self._raster_cache: dict[float, tuple] = {}
@@ -214,6 +216,8 @@ class Runner:
             with timed("simulation"):
                 frames = self.sim.step()
             self.rec.set_time(self.sim.t)
+            if self.search is not None:
+                frames = self.search.take(frames)  # the searchers' turns go to the search
             self.observe(frames)
             with timed("recording"):
                 self.record_paths_and_maps()
@@ -226,6 +230,9 @@ class Runner:
             with timed("exploring"):
                 if self.explorer is not None:
                     self.explorer.step(self.sim.t, self.rec)
+            with timed("search"):
+                if self.search is not None:
+                    self.search.step(self.sim.t, self.search_map(), self.rec)
             with timed("checkpoint"):
                 if self.checkpoint_clock.due(self.sim.t):
                     self.write_metrics(self.metrics(interrupted=True, score_maps=False))
@@ -234,6 +241,8 @@ class Runner:
             stop.check()
             if self.explorer is not None and self.explorer.finished:
                 break  # explore.until_coverage reached
+            if self.search is not None and self.search.finished:
+                break  # the target is found (search.stop_when_found)
         if self.merger is not None:
             self.collect_merge()  # the merge started at the last tick
 
@@ -377,6 +386,17 @@ class Runner:
             return None
         return self.merger.result.global_map, place.transform, self.merger.reference.start_pose
 
+    def search_map(self) -> GlobalMap | None:
+        """The map the target search would start on: the latest global map (without a merger,
+        the first car's own map), with its frame's pose in the world; None before there is one."""
+        if self.merger is None:
+            robot = next(iter(self.robots.values()))
+            grid = robot.map()
+            return None if grid is None else GlobalMap(grid, robot.start_pose)
+        if self.merger.result is None:
+            return None
+        return GlobalMap(self.merger.result.global_map, self.merger.reference.start_pose)
+
     def realtime_factor(self) -> float:
         return self.sim.t / self.wall_seconds if self.wall_seconds > 0 else 0.0
 
@@ -424,6 +444,8 @@ class Runner:
             metrics["plan"] = self.planner.metrics(car.true_pose, car.collisions)
         if self.explorer is not None:
             metrics["exploration"] = self.explorer.metrics()
+        if self.search is not None:
+            metrics["search"] = self.search.metrics()
         if self.merger is not None:
             spec = self.scenario.merge
             metrics["merge"] = {

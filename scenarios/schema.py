@@ -332,6 +332,53 @@ class ExploreSpec(Strict):
     until_coverage: float | None = Field(None, gt=0, le=1)
 
 
+class SearcherSpec(Strict):
+    """A searcher of the target search: a QCar with its own lidar and no SLAM; the central
+    localization service places it on the global map (merge.localization)."""
+
+    name: str
+    start: tuple[float, float, float]
+    speed: Speed = 0.8
+    lidar: LidarSpec = LidarSpec()
+    car: CarSpec = CarSpec()
+
+    @field_validator("name")
+    @classmethod
+    def plain_name(cls, v):
+        return file_name(v, "searcher name")
+
+
+class SearchSpec(Strict):
+    """The target search (image-stitching paper 4.2, scenarios/search.py): a target at
+    ``target`` (x, y, world frame, m) that a searcher finds within ``detect_range`` m in line of
+    sight; the searchers switch on at ``after`` s (None: once the mapping cars' global map
+    covers 90 % of the reachable free space or stops growing) and search with ``algorithm``
+    (pso: the improved particle swarm, random: the baseline); ``stop_when_found`` ends the
+    run then."""
+
+    target: tuple[float, float]
+    detect_range: float = Field(1.5, gt=0, le=MAX_RANGE)
+    after: Seconds | None = None
+    algorithm: str = "pso"
+    robots: list[SearcherSpec] = Field(min_length=1, max_length=MAX_ROBOTS)
+    stop_when_found: bool = True
+
+    @field_validator("algorithm")
+    @classmethod
+    def known_algorithm(cls, v):
+        from fleetslam.planning.pso import SEARCHES  # planning loads OMPL: only when used
+
+        return as_value_error(one_of, v, SEARCHES, "search algorithm")
+
+    @model_validator(mode="after")
+    def unique_names(self):
+        names = [r.name for r in self.robots]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"search.robots: names must be unique: {sorted(dup)}")
+        return self
+
+
 class Scenario(Strict):
     name: str
     seed: int = Field(0, ge=0, le=2**32 - 1)
@@ -342,6 +389,7 @@ class Scenario(Strict):
     merge: MergeSpec | None = None
     plan: PlanSpec | None = None
     explore: ExploreSpec | None = None
+    search: SearchSpec | None = None
 
     @field_validator("name")
     @classmethod
@@ -361,6 +409,14 @@ class Scenario(Strict):
             raise ValueError(f"plan.robot '{self.plan.robot}' explores (route: explore)")
         if self.explore is not None and not explorers:
             raise ValueError("explore is given, but no robot has route: explore")
+        return self
+
+    @model_validator(mode="after")
+    def searchers_apart(self):
+        clash = sorted({r.name for r in self.robots} & {r.name for r in self.search.robots}
+                       if self.search else set())  # fmt: skip
+        if clash:
+            raise ValueError(f"search.robots: {clash} are mapping robots' names; rename them")
         return self
 
 
@@ -428,6 +484,8 @@ def check_against_world(scenario: Scenario, bounds: tuple[float, float, float, f
             check_grid_size(side, side, f"robots.{i}.slam.r = {robot.slam.r:g}")
     if scenario.plan is not None:
         inside(scenario.plan.goal, "plan.goal")
+    if scenario.search is not None:
+        inside(scenario.search.target, "search.target")
     if scenario.merge is not None and scenario.merge.resolution is not None:
         cells = (max(width, height) + 2 * reach) / scenario.merge.resolution
         check_grid_size(cells, cells, f"merge.resolution = {scenario.merge.resolution:g}")

@@ -88,4 +88,12 @@ def build_simulation(scenario: Scenario, walls: np.ndarray) -> Simulation:
                 sim.check_pose_free(spec.name, spec.faults.kidnap.to)
         except ValueError as e:
             raise FleetslamError(str(e)) from None
+    # the searchers of a target search, added last so the mapping cars' noise is unchanged;
+    # parked (no driver) until the search stage drives them
+    for spec in scenario.search.robots if scenario.search else ():
+        try:
+            start = np.array(spec.start, float)
+            sim.add_car(spec.name, start, car_params(spec), lidar_params(spec), None)
+        except ValueError as e:
+            raise FleetslamError(f"search.robots: {e}") from None
     return sim

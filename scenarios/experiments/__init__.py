@@ -31,6 +31,7 @@ from fleetslam.scenarios.experiments import (
     loop_closure_robustness,
     merge_methods,
     msac_vs_ransac,
+    target_search,
 )
 from fleetslam.scenarios.experiments.heterogeneous_maps import PAPER_NS, PAPER_SIZE
 from fleetslam.scenarios.experiments.histogram_coverage import PAPER_COVERAGE
@@ -147,6 +148,17 @@ register(
         merge_methods.merge_run,
         merge_methods.merge_report,
         default_runs=10,
+    )
+)
+register(
+    Experiment(
+        "target-search",
+        "image-stitching paper 4.2: searchers localized on the global map find a target, "
+        "improved PSO against random goals (success rate, time to find, distance)",
+        target_search.search_cases,
+        target_search.search_run,
+        target_search.search_report,
+        default_runs=5,
     )
 )
 # --- the benchmarks of `fleetslam bench`: experiments too (run by run_sweep, so in a process
