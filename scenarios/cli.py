@@ -626,7 +626,7 @@ def sweep(
 ) -> None:
     """Run an experiment's cases (resuming from stored results) and write its report:
     heterogeneous-maps, detectors, msac-vs-ransac, histogram-coverage, loop-closure-robustness,
-    merge-methods."""
+    merge-methods, target-search."""
     from fleetslam.scenarios.sweep import run_sweep
 
     try:
