@@ -3,7 +3,7 @@ error against ground truth, medians. Run from the repo root:
 
     .venv/bin/python benchmarks/bench_merge.py [--trials N] [--seed S] [--quick]
         [--only sim|real|speed|dense|prior] [--methods feature,...]
-        [--dense-search full|coarse-to-fine|both]
+        [--dense-search full|coarse-to-fine|both] [--detectors kaze,superpoint]
 
 (a) simulated maps: crops (13 x 10 m) of sim's office floor plan, rendered straight from its
     walls at every resolution pair from {8, 10, 16, 20, 25} cells/m, b rotated by a random
@@ -30,6 +30,11 @@ error against ground truth, medians. Run from the repo root:
     deg) and a wrong one (the truth 5 m away in a random direction and 90 deg turned, same
     sigmas). Success, accepted but wrong, false merges of the disjoint pairs, how often an
     accepted transform disagreed with the prior (refused), median time per pair.
+
+--detectors: the feature method again with each detector (KAZE described by SIFT, the others by
+their own descriptor; superpoint needs torch), as "feature+<detector>" with the whole pipeline
+and as "feature+<detector> [no dense]" without the dense fallback, which measures the features
+alone (the fallback registers some pairs whatever the detector found).
 
 --dense-search: the feature method's FeatureOptions.dense_search (issue 13); "both" runs every
 pair with "full" (the search before issue 13) and "coarse-to-fine", interleaved, with the
@@ -80,17 +85,23 @@ DATA = ROOT.parent / "shared" / "data"
 METHODS = ("feature", "histogram", "baseline")
 
 
-def variants(methods, dense_search: str | None) -> list[tuple[str, str, dict]]:
+def variants(methods, dense_search: str | None, detectors=()) -> list[tuple[str, str, dict]]:
     """(row label, pair method, its options) for each method; the feature method once per
-    ``dense_search`` mode ("both": both, None: its default)."""
+    ``dense_search`` mode ("both": both, None: its default), then with each of ``detectors``
+    with and without the dense fallback."""
     out = []
+    for d in detectors:
+        given = {"detector": d, "descriptor": "sift" if d == "kaze" else d}
+        out.append((f"feature+{d}", "feature", given))
+        out.append((f"feature+{d} [no dense]", "feature", {**given, "dense_fallback": False}))
+    plain = []
     for m in methods:
         if m == "feature" and dense_search is not None:
             modes = SEARCHES if dense_search == "both" else (dense_search,)
-            out += [(f"feature [{d}]", m, {"dense_search": d}) for d in modes]
+            plain += [(f"feature [{d}]", m, {"dense_search": d}) for d in modes]
         else:
-            out.append((m, m, {}))
-    return out
+            plain.append((m, m, {}))
+    return plain + out
 
 
 def alternate(items: list, k: int) -> list:
@@ -156,10 +167,10 @@ def fmt(x, digits=3) -> str:
     return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{digits}f}"
 
 
-def bench_sim(trials: int, seed: int, methods, dense_search=None) -> None:
+def bench_sim(trials: int, seed: int, methods, dense_search=None, detectors=()) -> None:
     walls, seeds = office()
     pairs = list(itertools.combinations_with_replacement(RESOLUTIONS, 2))
-    runs = variants(methods, dense_search)
+    runs = variants(methods, dense_search, detectors)
     labels = [label for label, _, _ in runs]
     stats = {
         m: dict(ok=0, n=0, wrong=0, rot=[], tr=[], cells=[], t=[], fm=0, neg=0) for m in labels
@@ -243,12 +254,12 @@ def load_mapcuts():
     return mod
 
 
-def bench_real(seeds, methods, dense_search=None) -> None:
+def bench_real(seeds, methods, dense_search=None, detectors=()) -> None:
     if not (DATA / "maps").is_dir():
         print("\n(b) skipped: ../shared/data/maps not found")
         return
     mapcuts = load_mapcuts()
-    runs = variants(methods, dense_search)
+    runs = variants(methods, dense_search, detectors)
     labels = [label for label, _, _ in runs]
     stats = {m: dict(ok=0, n=0, wrong=0, rot=[], cells=[], t=[], fm=0, neg=0) for m in labels}
     with tempfile.TemporaryDirectory() as tmp:
@@ -711,15 +722,22 @@ def main() -> None:
         default=None,
         help="the feature method's dense_search (default: its default); both: side by side",
     )
+    ap.add_argument(
+        "--detectors",
+        default="",
+        help="comma-separated detectors for the feature method in (a) and (b), e.g. "
+        "kaze,superpoint (rows feature+<detector>, with and without the dense fallback)",
+    )
     args = ap.parse_args()
     methods = [m for m in args.methods.split(",") if m]
+    detectors = [d for d in args.detectors.split(",") if d]
     trials = 1 if args.quick else args.trials
     runs = 2 if args.quick else 5
     seeds = [args.seed] if args.quick else [args.seed, args.seed + 1, args.seed + 2]
     if args.only in (None, "sim"):
-        bench_sim(trials, args.seed, methods, args.dense_search)
+        bench_sim(trials, args.seed, methods, args.dense_search, detectors)
     if args.only in (None, "real"):
-        bench_real(seeds, methods, args.dense_search)
+        bench_real(seeds, methods, args.dense_search, detectors)
     if args.only in (None, "speed"):
         bench_speed(runs, args.seed, methods, args.dense_search)
     if args.only in (None, "dense"):

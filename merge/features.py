@@ -1,7 +1,9 @@
 """Keypoint detectors, descriptors and matching for occupancy images (feature-based merging
 paper, sections 4.2-4.4): KAZE keypoints (nonlinear diffusion scale space) described by SIFT by
-default, as the paper does, with AKAZE, SIFT and ORB as alternatives. Two registries
-(slam.registry) by name; each factory turns plain options into an OpenCV object."""
+default, as the paper does, with AKAZE, SIFT and ORB as alternatives, and SuperPoint trained on
+the simulator's floor plans (merge.superpoint; needs the optional torch). Two registries
+(slam.registry) by name; each factory turns plain options into an OpenCV object (or, for
+superpoint, an object with the same detect and compute calls)."""
 
 from __future__ import annotations
 
@@ -45,13 +47,24 @@ def register_descriptor(name: str, norm: int):
 
 def check_combination(detector: str, descriptor: str) -> None:
     """Refuse a detector and descriptor pair that cannot work (FleetslamError): both must be
-    registered, and AKAZE descriptors need AKAZE's own keypoints (their class_id and size)."""
+    registered, and AKAZE descriptors need AKAZE's own keypoints (their class_id and size);
+    SuperPoint's descriptors come from the same network pass as its keypoints, so the two go
+    together, and both need torch (one line saying how to install it)."""
     DETECTORS.lookup(detector)
     DESCRIPTORS.lookup(descriptor)
     if descriptor == "akaze" and detector != "akaze":
         raise FleetslamError(
             "the akaze descriptor needs akaze keypoints: choose the akaze detector"
         )
+    if "superpoint" in (detector, descriptor):
+        if detector != descriptor:
+            raise FleetslamError(
+                "superpoint keypoints and descriptors go together: choose --detector "
+                "superpoint --descriptor superpoint"
+            )
+        from fleetslam.merge.superpoint import require_torch
+
+        require_torch()
 
 
 @register_detector("kaze")
@@ -74,6 +87,13 @@ def _orb_detector():
     return cv2.ORB_create(nfeatures=2000)
 
 
+@register_detector("superpoint")
+def _superpoint_detector():
+    from fleetslam.merge.superpoint import SuperPointFeature2D  # torch only when chosen
+
+    return SuperPointFeature2D()
+
+
 @register_descriptor("sift", cv2.NORM_L2)
 def _sift_descriptor():
     return cv2.SIFT_create()
@@ -92,6 +112,12 @@ def _orb_descriptor():
 @register_descriptor("akaze", cv2.NORM_HAMMING)
 def _akaze_descriptor():
     return cv2.AKAZE_create()
+
+
+@register_descriptor("superpoint", cv2.NORM_L2)
+def _superpoint_descriptor():
+    # unused: FeatureExtractor describes with the detector object itself when the names match
+    return _superpoint_detector()
 
 
 @dataclass

@@ -115,6 +115,21 @@ def occupancy_image(
     if len(rows):  # unknown margins hold no features: detect on the known bounding box only
         crop = (int(rows.min()), int(cols.min()))
         matrix = matrix[crop[0] : rows.max() + 1, crop[1] : cols.max() + 1]
+    img = render_matrix(matrix, unknown_value, blur, wall_radius, pad)
+    return OccupancyImage(img, matrix, pixel_size, pad, grid, crop)
+
+
+def render_matrix(
+    matrix: np.ndarray,
+    unknown_value: int = FREE,
+    blur: float = 0.0,
+    wall_radius: int = 0,
+    pad: int = 0,
+) -> np.ndarray:
+    """The uint8 image of an occupancy matrix (occupied 1, free 0, unknown -1) as
+    ``occupancy_image`` draws it: walls 0 thickened by ``wall_radius`` pixels, free 255,
+    unknown ``unknown_value``, ``pad`` unknown pixels around, then a Gaussian of ``blur``
+    pixels (the learned detector's training images are drawn by this same function)."""
     img = np.full(matrix.shape, unknown_value, np.uint8)
     img[matrix == 0] = FREE
     walls = matrix == 1
@@ -122,7 +137,8 @@ def occupancy_image(
         size = 2 * wall_radius + 1
         walls = cv2.dilate(walls.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
     img[walls] = WALL
-    img = np.pad(img, pad, constant_values=unknown_value)
+    if pad > 0:
+        img = np.pad(img, pad, constant_values=unknown_value)
     if blur > 0:
         img = cv2.GaussianBlur(img, (0, 0), blur)
-    return OccupancyImage(img, matrix, pixel_size, pad, grid, crop)
+    return img

@@ -17,7 +17,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fleetslam.scenarios.experiments.bench_merge import BUILTIN_METHODS
+from fleetslam.scenarios.experiments.bench_merge import BUILTIN_METHODS, check_detectors
 from fleetslam.scenarios.sweep import run_sweep
 from fleetslam.slam.output import prepare_out_dir
 
@@ -66,13 +66,17 @@ def bench_merge(
     workers: int = 2,
     scheduler: str | None = None,
     progress: bool = False,
+    detectors=(),
 ) -> BenchResult:
     """Rank the pair ``methods`` beside the built-ins on the standard merge cases (``quick``:
-    the CI-sized few); ``workers`` local processes (1: in-process, which also sees methods
-    registered in this process with ``register_merge``) or the Dask ``scheduler``
-    (tcp://host:port). FleetslamError for an unknown method or an unusable ``out_dir``."""
+    the CI-sized few), and the feature method with each of ``detectors`` (e.g. superpoint;
+    ranked as feature+<detector>); ``workers`` local processes (1: in-process, which also sees
+    methods registered in this process with ``register_merge``) or the Dask ``scheduler``
+    (tcp://host:port). FleetslamError for an unknown method or detector or an unusable
+    ``out_dir``."""
     names = merge_methods_to_rank(methods)
-    return _bench("bench-merge", names, out_dir, quick, workers, scheduler, progress)
+    extra = {"detectors": check_detectors(detectors)} if detectors else {}
+    return _bench("bench-merge", names, out_dir, quick, workers, scheduler, progress, extra)
 
 
 def bench_slam(
@@ -90,13 +94,16 @@ def bench_slam(
     return _bench("bench-slam", names, out_dir, quick, workers, scheduler, progress)
 
 
-def _bench(benchmark, names, out_dir, quick, workers, scheduler, progress) -> BenchResult:
+def _bench(
+    benchmark, names, out_dir, quick, workers, scheduler, progress, extra=None
+) -> BenchResult:
     out = prepare_out_dir(out_dir)
     # the case store is temporary: a benchmark measures the methods as they are now, and
     # leaves only its two files in the folder
     with tempfile.TemporaryDirectory(prefix="fleetslam-bench-") as store:
         res = run_sweep(benchmark, store, None, workers, scheduler, quick, progress,
-                        settings={"methods": names}, report_dir=out)  # fmt: skip
+                        settings={"methods": names, **(extra or {})},
+                        report_dir=out)  # fmt: skip
     cases = [(c, r) for c, r in zip(res.cases, res.results, strict=True) if "error" not in r]
     table = (out / "table.md").read_text() if (out / "table.md").is_file() else ""
     return BenchResult(benchmark, names, out, cases, res.files, table, res.errors)

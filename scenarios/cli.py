@@ -34,6 +34,7 @@ from fleetslam.scenarios.cli_options import (
     scheduler_option,
     workers_option,
 )
+from fleetslam.scenarios.cli_train import train_features_command
 from fleetslam.scenarios.signals import exit_code_of, sigterm_as_interrupt
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.output import new_out_dir, prepare_out_dir
@@ -46,6 +47,7 @@ except ImportError:  # pragma: no cover
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False)
 app.add_typer(bench_app, name="bench")  # scenarios/cli_bench.py
+app.command("train-features")(train_features_command)  # scenarios/cli_train.py
 
 
 def fail(message: str, code: int = 2) -> None:
@@ -496,8 +498,12 @@ def merge_command(
     maps: list[str] = typer.Argument(..., help="map_server YAML files; the first is the reference"),
     out: str = typer.Option(..., "--out", help="folder for global.yaml, global.pgm, merge.json"),
     method: str = typer.Option("feature", help="pair method: feature, histogram or baseline"),
-    detector: str = typer.Option(None, help="feature method: kaze (default), akaze, sift, orb"),
-    descriptor: str = typer.Option(None, help="feature method: sift (default), kaze, orb, akaze"),
+    detector: str = typer.Option(
+        None, help="feature method: kaze (default), akaze, sift, orb, superpoint (needs torch)"
+    ),
+    descriptor: str = typer.Option(
+        None, help="feature method: sift (default), kaze, orb, akaze, superpoint"
+    ),
     estimator: str = typer.Option(None, help="feature method: msac (default) or ransac"),
     model: str = typer.Option(
         None, help="feature method: rigid (default; scale from the YAMLs) or similarity"

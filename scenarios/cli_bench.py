@@ -33,6 +33,12 @@ def _bench_command(which: str, doc: str) -> None:
         quick: bool = typer.Option(False, "--quick", help="A few cases (CI-sized)."),
         workers: int = workers_option(),
         scheduler: str = scheduler_option(),
+        detector: list[str] = typer.Option(
+            None,
+            "--detector",
+            help="merge only: also rank the feature method with this detector (repeatable), "
+            "e.g. superpoint (needs torch), as feature+<detector>",
+        ),
     ) -> None:
         # imported here: scenarios.cli imports this module, and the benchmarks bring the
         # whole testbed, which `fleetslam --help` need not load
@@ -40,10 +46,13 @@ def _bench_command(which: str, doc: str) -> None:
         from fleetslam.scenarios.cli import fail, reported
 
         run = bench.bench_merge if which == "merge" else bench.bench_slam
+        if detector and which != "merge":
+            fail("--detector is an option of bench merge (the feature method's detectors)")
+        extra = {"detectors": detector} if detector else {}
         try:
             with reported(), new_out_dir(out):
                 res = run(method or [], out, quick=quick, workers=workers, scheduler=scheduler,
-                          progress=True)  # fmt: skip
+                          progress=True, **extra)  # fmt: skip
         except KeyboardInterrupt as e:
             fail("interrupted: the benchmark wrote nothing", exit_code_of(e))
         typer.echo(res.table)

@@ -12,6 +12,10 @@ Every pair method named, and the built-ins, registers the same map pairs with th
   windows at opposite corners of the office, an office window beside a warehouse window, a
   real crop beside a crop of another building.
 
+With ``detectors`` (``fleetslam bench merge --detector superpoint``), the feature method runs
+again on the same pairs with each detector (and its descriptor: SIFT for KAZE, as the
+default, else the detector's own), ranked as ``feature+<detector>``.
+
 A pair is a success when the method accepts it and its transform (b's map frame into a's) is
 within 0.5 deg of the truth and, at b's centre, within one cell of the coarser map; a false
 merge is an accepted pair that is not a success (every accepted pair that shares nothing).
@@ -66,9 +70,27 @@ def real_data_present() -> bool:
     return (data_dir() / "maps").is_dir() and mapcuts_tool().is_file()
 
 
-def merge_bench_cases(runs: int, quick: bool, methods=BUILTIN_METHODS) -> list[dict]:
-    """The cases of every method in ``methods`` (the same pairs, the same seeds for each):
-    ``runs`` seeds per (resolution pair, overlap) of the sim pairs and per real-map cut seed."""
+def descriptor_for(detector: str) -> str:
+    """The descriptor a detector is benchmarked with: SIFT for KAZE (the feature method's
+    default pairing), else the detector's own."""
+    return "sift" if detector == "kaze" else detector
+
+
+def check_detectors(detectors) -> list[str]:
+    """``detectors`` (duplicates dropped), each with its descriptor checked by the feature
+    method's own rule (FleetslamError: unknown, or superpoint without torch)."""
+    from fleetslam.merge.features import check_combination
+
+    names = list(dict.fromkeys(detectors))
+    for d in names:
+        check_combination(d, descriptor_for(d))
+    return names
+
+
+def merge_bench_cases(runs: int, quick: bool, methods=BUILTIN_METHODS, detectors=()) -> list[dict]:
+    """The cases of every method in ``methods`` and of the feature method with each of
+    ``detectors`` (the same pairs, the same seeds for each): ``runs`` seeds per (resolution
+    pair, overlap) of the sim pairs and per real-map cut seed."""
     pairs: list[dict] = []
     sim = QUICK_SIM if quick else [(a, b, o) for a, b in RES_PAIRS for o in OVERLAPS]
     seeds = range(1) if quick else range(runs)
@@ -85,11 +107,14 @@ def merge_bench_cases(runs: int, quick: bool, methods=BUILTIN_METHODS) -> list[d
                 pairs.append(dict(kind="real", index=index, seed=seed))
                 if not quick or index == 0:
                     pairs.append(dict(kind="real-other", index=index, seed=seed))
-    return [
-        {"method": m, **p, "case": case_name(p), "run": p["seed"]}
-        for m in dict.fromkeys(methods)
-        for p in pairs
-    ]
+    variants = [{"method": m} for m in dict.fromkeys(methods)]
+    variants += [{"method": "feature", "label": f"feature+{d}", "detector": d} for d in detectors]
+    return [{**v, **p, "case": case_name(p), "run": p["seed"]} for v in variants for p in pairs]
+
+
+def method_label(p: dict) -> str:
+    """The row of a case in the ranking: its method, or ``feature+<detector>``."""
+    return p.get("label", p["method"])
 
 
 def case_name(p: dict) -> str:
@@ -177,8 +202,11 @@ def merge_bench_run(p: dict) -> dict:
     rng = rng_for(p["seed"], 23, p.get("index", 0))
     raised = None
     t0 = time.perf_counter()
+    given = {}
+    if p.get("detector"):
+        given = {"detector": p["detector"], "descriptor": descriptor_for(p["detector"])}
     try:
-        res = pair_method(p["method"])(a, b, rng=rng)
+        res = pair_method(p["method"])(a, b, rng=rng, **given)
     except PluginError as e:  # the method under test failed on this pair: scored, not fatal
         res, raised = None, str(e)
     seconds = time.perf_counter() - t0
@@ -234,7 +262,7 @@ def merge_bench_report(pairs, out_dir: Path, quick: bool) -> list[Path]:
     """``results.csv`` (one row per method and case) and ``table.md`` (methods ranked)."""
     by_method: dict[str, list[dict]] = {}
     for p, r in pairs:
-        by_method.setdefault(p["method"], []).append(r)
+        by_method.setdefault(method_label(p), []).append(r)
     summaries = ranked([method_summary(m, v) for m, v in by_method.items()])
     rows = [
         [

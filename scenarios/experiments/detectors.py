@@ -1,8 +1,11 @@
 """detectors: the cooperative SLAM paper's Figs. 3-7 (Sunil et al. 2022).
 
-KAZE, AKAZE, SIFT and ORB matching a moving map M{r,T} (turned and shifted by a known transform)
-against the fixed map M{20, 2.5}: detectability, inlier precision and cardinality, rotation
-RMSE and average time, over the change in resolution and in scan rate.
+KAZE, AKAZE, SIFT, ORB and, when torch is installed, SuperPoint (merge.superpoint, trained on
+the simulator's floor plans; the image-stitching paper's detector), each with its own
+descriptor, and KAZE + SIFT (the merger's default), matching a moving map M{r,T} (turned and
+shifted by a known transform) against the fixed map M{20, 2.5}: detectability, inlier
+precision and cardinality, rotation RMSE and average time, over the change in resolution and
+in scan rate.
 """
 
 from __future__ import annotations
@@ -37,7 +40,10 @@ from fleetslam.scenarios.experiments.report import (
     write_csv,
 )
 
-DETECTORS = ["kaze", "akaze", "sift", "orb"]
+DETECTORS = ["kaze", "akaze", "sift", "orb", "superpoint"]
+# (detector, descriptor): each detector with its own descriptor as in the paper's figures, and
+# KAZE + SIFT, the feature merger's default (the feature-based merging paper's pairing)
+FEATURES = [(d, d) for d in DETECTORS[:1]] + [("kaze", "sift")] + [(d, d) for d in DETECTORS[1:]]
 MODELS = ["rigid", "similarity"]
 REF = (20.0, 2.5)  # the fixed map: the paper matches the maps against those of T ~ 2.5 Hz
 SURF_NOTE = (
@@ -46,9 +52,30 @@ SURF_NOTE = (
     "ships it, so it is absent here; the paper's SURF curves have no counterpart."
 )
 
+SUPERPOINT_NOTE = (
+    "SuperPoint: the shipped weights (merge/weights/superpoint_maps.npz, `fleetslam "
+    "train-features --minutes 6 --seed 0`), trained on every sim floor plan (the loop plan of "
+    "these maps among them) and on SLAM maps of other drives; it is run only when torch (the "
+    "`learned` extra) is installed. KAZE+SIFT is the feature merger's default pairing."
+)
+
+
+def available_features() -> list[tuple[str, str]]:
+    """FEATURES without superpoint when torch is absent (the learned extra is optional)."""
+    import importlib.util
+
+    has_torch = importlib.util.find_spec("torch") is not None
+    return [f for f in FEATURES if f[0] != "superpoint" or has_torch]
+
+
+def feature_label(detector: str, descriptor: str) -> str:
+    """ "kaze" for a detector with its own descriptor, "kaze+sift" otherwise."""
+    return detector if descriptor == detector else f"{detector}+{descriptor}"
+
 
 def detector_cases(runs: int, quick: bool) -> list[dict]:
-    dets, duration = (["akaze", "orb"], 15.0) if quick else (DETECTORS, DRIVE_S)
+    quick_set = [("akaze", "akaze"), ("orb", "orb")]
+    dets, duration = (quick_set, 15.0) if quick else (available_features(), DRIVE_S)
     levels = [("resolution", r, REF[1]) for r in ([10] if quick else RS)]
     levels += [("scan-rate", REF[0], T) for T in ([1.25] if quick else TS[1:])]
     return [
@@ -57,6 +84,7 @@ def detector_cases(runs: int, quick: bool) -> list[dict]:
             "duration": duration,
             "drive_seed": 0,
             "detector": d,
+            "descriptor": desc,
             "model": m,
             "variation": v,
             "r": r,
@@ -65,7 +93,7 @@ def detector_cases(runs: int, quick: bool) -> list[dict]:
             "seed": run,
         }
         for v, r, T in levels
-        for d in dets
+        for d, desc in dets
         for m in MODELS
         for run in range(runs)
     ]
@@ -91,7 +119,7 @@ def detector_run(p: dict) -> dict:
         fixed,
         copy,
         detector=p["detector"],
-        descriptor=p["detector"],
+        descriptor=p.get("descriptor", p["detector"]),
         estimator="msac",
         model=p["model"],
         refine=False,  # the paper's pipeline ends at MSAC; ICP would hide the detectors
@@ -117,7 +145,8 @@ def detector_report(pairs, out_dir: Path, quick: bool) -> list[Path]:
     groups = defaultdict(list)
     for p, r in pairs:
         level = p["r"] if p["variation"] == "resolution" else p["T"]
-        groups[p["variation"], level, p["detector"], p["model"]].append(r)
+        label = feature_label(p["detector"], p.get("descriptor", p["detector"]))
+        groups[p["variation"], level, label, p["model"]].append(r)
     summary = []
     for (variation, level, det, model), v in sorted(groups.items()):
         est = [x for x in v if x["theta_est"] is not None]
@@ -152,6 +181,7 @@ def detector_report(pairs, out_dir: Path, quick: bool) -> list[Path]:
         "is known from the resolutions (lambda = r_source / r_target); similarity: lambda is "
         "estimated. Rotation RMSE (eq. 3) is over the runs that returned a transform.",
         SURF_NOTE,
+        SUPERPOINT_NOTE,
         "The paper's Figs. 3-7 are plots whose values are not in the extracted text. Its "
         "findings as stated: ORB finds the most keypoints and SIFT the fewest (Fig. 3); KAZE "
         "has the lowest rotation error but is the slowest; SURF and ORB are the fastest, SURF "
@@ -249,6 +279,10 @@ def detector_report(pairs, out_dir: Path, quick: bool) -> list[Path]:
         fig.suptitle(name.replace("_", " "))
         figures.append(save_figure(fig, out_dir, f"{name}.png"))
     files = finish_report(
-        out_dir, "detectors: KAZE, AKAZE, SIFT, ORB on M{r,T}", sections, pairs, figures
+        out_dir,
+        "detectors: KAZE, KAZE+SIFT, AKAZE, SIFT, ORB, SuperPoint on M{r,T}",
+        sections,
+        pairs,
+        figures,
     )
     return files + [summary_csv]
