@@ -128,5 +128,5 @@ def search_report(pairs, out_dir: Path, quick: bool) -> list[Path]:
     for ax in (left, right):
         ax.grid(True, alpha=0.3)
     fig.suptitle("target search in office_search")
-    figures = [save_figure(fig, out_dir, "target_search_time")]
+    figures = [save_figure(fig, out_dir, "target_search.png")]
     return finish_report(out_dir, "target-search", sections, pairs, figures)
