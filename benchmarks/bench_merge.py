@@ -91,7 +91,8 @@ def variants(methods, dense_search: str | None, detectors=()) -> list[tuple[str,
     with and without the dense fallback."""
     out = []
     for d in detectors:
-        given = {"detector": d, "descriptor": "sift" if d == "kaze" else d}
+        det, desc = d.split("+", 1) if "+" in d else (d, "sift" if d == "kaze" else d)
+        given = {"detector": det, "descriptor": desc}
         out.append((f"feature+{d}", "feature", given))
         out.append((f"feature+{d} [no dense]", "feature", {**given, "dense_fallback": False}))
     plain = []

@@ -48,20 +48,21 @@ def register_descriptor(name: str, norm: int):
 def check_combination(detector: str, descriptor: str) -> None:
     """Refuse a detector and descriptor pair that cannot work (FleetslamError): both must be
     registered, and AKAZE descriptors need AKAZE's own keypoints (their class_id and size);
-    SuperPoint's descriptors come from the same network pass as its keypoints, so the two go
-    together, and both need torch (one line saying how to install it)."""
+    SuperPoint's descriptors come from the same network pass as its keypoints, so they need
+    them (its keypoints may be described by others, e.g. SIFT); both need torch (one line
+    saying how to install it)."""
     DETECTORS.lookup(detector)
     DESCRIPTORS.lookup(descriptor)
     if descriptor == "akaze" and detector != "akaze":
         raise FleetslamError(
             "the akaze descriptor needs akaze keypoints: choose the akaze detector"
         )
+    if descriptor == "superpoint" and detector != "superpoint":
+        raise FleetslamError(
+            "the superpoint descriptor needs superpoint keypoints (one network pass gives "
+            "both): choose the superpoint detector"
+        )
     if "superpoint" in (detector, descriptor):
-        if detector != descriptor:
-            raise FleetslamError(
-                "superpoint keypoints and descriptors go together: choose --detector "
-                "superpoint --descriptor superpoint"
-            )
         from fleetslam.merge.superpoint import require_torch
 
         require_torch()

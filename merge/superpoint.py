@@ -90,7 +90,9 @@ class DetectOptions:
     ``nms_radius`` pixels, at most ``max_keypoints`` (highest first), none within ``border``
     pixels of the image edge (the zero padding of the convolutions is no map structure)."""
 
-    threshold: float = 0.01
+    # the trained heatmap peaks at 0.05-0.3 on corners: 0.001 keeps weaker wall ends too
+    # (about 40 keypoints on a 13 x 10 m office window at 0.1 m against 23 at 0.01)
+    threshold: float = 0.001
     nms_radius: int = 4
     max_keypoints: int = 1500
     border: int = 4

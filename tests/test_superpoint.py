@@ -48,11 +48,9 @@ def test_choosing_superpoint_without_torch_is_one_line_exit_2(tmp_path, no_torch
     assert not (tmp_path / "out").exists()  # refused before any work
 
 
-def test_superpoint_descriptor_goes_with_its_detector():
-    with pytest.raises(FleetslamError, match="go together"):
+def test_superpoint_descriptor_needs_its_detector():
+    with pytest.raises(FleetslamError, match="needs superpoint keypoints"):
         check_combination("kaze", "superpoint")
-    with pytest.raises(FleetslamError, match="go together"):
-        check_combination("superpoint", "sift")
 
 
 def test_train_features_refuses_bad_minutes(tmp_path):

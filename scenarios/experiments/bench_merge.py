@@ -14,7 +14,8 @@ Every pair method named, and the built-ins, registers the same map pairs with th
 
 With ``detectors`` (``fleetslam bench merge --detector superpoint``), the feature method runs
 again on the same pairs with each detector (and its descriptor: SIFT for KAZE, as the
-default, else the detector's own), ranked as ``feature+<detector>``.
+default, else the detector's own; "superpoint+sift" names both), ranked as
+``feature+<detector>``.
 
 A pair is a success when the method accepts it and its transform (b's map frame into a's) is
 within 0.5 deg of the truth and, at b's centre, within one cell of the coarser map; a false
@@ -70,10 +71,14 @@ def real_data_present() -> bool:
     return (data_dir() / "maps").is_dir() and mapcuts_tool().is_file()
 
 
-def descriptor_for(detector: str) -> str:
-    """The descriptor a detector is benchmarked with: SIFT for KAZE (the feature method's
-    default pairing), else the detector's own."""
-    return "sift" if detector == "kaze" else detector
+def feature_pair_of(spec: str) -> tuple[str, str]:
+    """(detector, descriptor) of a ``--detector`` value: "superpoint+sift" names both; a
+    detector alone is described by SIFT for KAZE (the feature method's default pairing), else
+    by its own descriptor."""
+    if "+" in spec:
+        detector, descriptor = spec.split("+", 1)
+        return detector, descriptor
+    return spec, "sift" if spec == "kaze" else spec
 
 
 def check_detectors(detectors) -> list[str]:
@@ -83,7 +88,7 @@ def check_detectors(detectors) -> list[str]:
 
     names = list(dict.fromkeys(detectors))
     for d in names:
-        check_combination(d, descriptor_for(d))
+        check_combination(*feature_pair_of(d))
     return names
 
 
@@ -204,7 +209,8 @@ def merge_bench_run(p: dict) -> dict:
     t0 = time.perf_counter()
     given = {}
     if p.get("detector"):
-        given = {"detector": p["detector"], "descriptor": descriptor_for(p["detector"])}
+        detector, descriptor = feature_pair_of(p["detector"])
+        given = {"detector": detector, "descriptor": descriptor}
     try:
         res = pair_method(p["method"])(a, b, rng=rng, **given)
     except PluginError as e:  # the method under test failed on this pair: scored, not fatal
