@@ -24,8 +24,11 @@ we do not have):
    drives in tens of seconds.
 6. Restart on stagnation: walls make local optima (the signal through a wall from the room
    next to the target's beats the corridor's); when the global best has not risen by
-   ``stall_db`` for ``stall_iterations`` iterations, every robot gets a fresh random velocity
-   of ``max_step`` (the "craziness" of Kennedy & Eberhart 1995), keeping its bests.
+   ``stall_db`` over the last ``stall_iterations`` steps of every particle, each robot's next
+   step starts from a fresh random velocity of ``max_step`` (the "craziness" of Kennedy &
+   Eberhart 1995), keeping its bests.
+7. Asynchronous steps: ``next_goals`` may move only some robots (``active``), those done with
+   their goals, while the others drive on; their goals still repel the new ones.
 
 ``RandomSearch`` is the baseline: each robot drives to a uniformly random reachable free cell.
 Both take positions in one map frame (metres) and know nothing about the truth.
@@ -81,20 +84,22 @@ def clamp_norm(v, max_norm: float) -> np.ndarray:
     return v * scale
 
 
-def repulsion(points, gain: float, radius: float) -> np.ndarray:
+def repulsion(points, gain: float, radius: float, fixed=None) -> np.ndarray:
     """Pushes (N, 2) m apart for ``points`` (N, 2) closer than ``radius``: each pair pushes
-    both away from each other by gain (1 - d / radius), summed over partners. Coincident
+    both away from each other by gain (1 - d / radius), summed over partners; ``fixed`` (M, 2)
+    points (the goals of robots already on their way) push but are not pushed. Coincident
     points are pushed along a fixed direction by index (deterministic)."""
     p = np.asarray(points, float).reshape(-1, 2)
-    d = p[:, None, :] - p[None, :, :]  # (N, N, 2): from j to i
-    dist = np.linalg.norm(d, axis=2)
     n = len(p)
+    q = p if fixed is None else np.vstack([p, np.asarray(fixed, float).reshape(-1, 2)])
+    d = p[:, None, :] - q[None, :, :]  # (N, N + M, 2): from j to i
+    dist = np.linalg.norm(d, axis=2)
     # coincident points: a direction by index difference, so they separate deterministically
-    angle = np.add.outer(np.arange(n), -np.arange(n)) * 2.399963  # golden angle
+    angle = np.add.outer(np.arange(n), -np.arange(len(q))) * 2.399963  # golden angle
     fallback = np.stack([np.cos(angle), np.sin(angle)], axis=2)
     unit = np.where(dist[..., None] > 1e-9, d / np.maximum(dist, 1e-9)[..., None], fallback)
     weight = np.clip(1.0 - dist / radius, 0.0, None) * gain
-    np.fill_diagonal(weight, 0.0)
+    weight[np.arange(n), np.arange(n)] = 0.0
     return (weight[..., None] * unit).sum(axis=1)
 
 
@@ -178,7 +183,8 @@ class ParticleSwarm:
         self.personal = [Best() for _ in range(n)]
         self.best = Best()
         self._window: list[list[tuple[np.ndarray, float]]] = [[] for _ in range(n)]
-        self._bests: list[float] = []  # the global best at each iteration
+        self._bests: list[float] = []  # the global best at each step of a particle
+        self._restart = np.zeros(n, bool)  # a fresh velocity at the robot's next step
         self.restarts = 0
 
     def observe(self, i: int, position, value: float) -> None:
@@ -196,24 +202,27 @@ class ParticleSwarm:
         if fitness > self.best.value:
             self.best = Best(fitness, where)
 
-    def next_goals(self, positions, free: FreeSpace, active=None) -> np.ndarray:
+    def next_goals(self, positions, free: FreeSpace, active=None, busy_goals=None) -> np.ndarray:
         """Goals (N, 2) for robots at ``positions`` (N, 2, map frame); robots not ``active``
-        (bool (N,)) keep their position and neither push nor are pushed."""
+        (bool (N,)) keep their position and neither push nor are pushed; ``busy_goals``
+        (M, 2): the goals robots not active are driving to, which push the new ones."""
         x = np.asarray(positions, float).reshape(-1, 2)
         n = len(x)
         active = np.ones(n, bool) if active is None else np.asarray(active, bool)
         p = self.params
-        moved = np.isfinite(self.last_position).all(axis=1)
-        # velocity from the real motion since the last goals (the obstacle-aware part)
+        moved = active & np.isfinite(self.last_position).all(axis=1)
+        # velocity from the real motion since the last goal (the obstacle-aware part)
         self.velocity[moved] = x[moved] - self.last_position[moved]
-        fresh = ~moved
-        step = p.initial_step
-        if self.stalled():
-            fresh[:], step, self._bests = True, p.max_step, []
+        fresh = active & ~moved
+        if self.stalled(int(active.sum())):
+            self._restart[:], self._bests = True, []
             self.restarts += 1
+        restart = active & self._restart
+        self._restart[active] = False
         angle = self.rng.uniform(0, 2 * np.pi, n)
-        start = step * np.stack([np.cos(angle), np.sin(angle)], axis=1)
-        self.velocity[fresh] = start[fresh]
+        unit = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        self.velocity[fresh] = p.initial_step * unit[fresh]
+        self.velocity[restart] = p.max_step * unit[restart]
         pbest = np.array([b.position if np.isfinite(b.value) else xi
                           for b, xi in zip(self.personal, x, strict=True)])  # fmt: skip
         gbest = self.best.position if np.isfinite(self.best.value) else x[active].mean(axis=0)
@@ -221,7 +230,7 @@ class ParticleSwarm:
         v = clamp_norm(velocity_update(self.velocity, x, pbest, gbest, r1, r2, p), p.max_step)
         wished = x + v
         pushed = wished.copy()
-        pushed[active] += repulsion(wished[active], p.repulsion, p.repulsion_radius)
+        pushed[active] += repulsion(wished[active], p.repulsion, p.repulsion_radius, busy_goals)
         goals = x.copy()
         for i in np.flatnonzero(active):
             goal = free.project(pushed[i], origin=x[i])
@@ -229,11 +238,11 @@ class ParticleSwarm:
         self.last_position[active] = x[active]
         return goals
 
-    def stalled(self) -> bool:
+    def stalled(self, steps: int) -> bool:
         """The global best rose by less than ``stall_db`` over the last ``stall_iterations``
-        iterations (and is noted for this one)."""
-        self._bests.append(self.best.value)
-        k = self.params.stall_iterations
+        steps of every particle (``steps`` more are noted now)."""
+        self._bests += [self.best.value] * steps
+        k = self.params.stall_iterations * len(self.personal)
         if len(self._bests) <= k or not np.isfinite(self._bests[-1 - k]):
             return False
         return self._bests[-1] - self._bests[-1 - k] < self.params.stall_db
@@ -251,7 +260,8 @@ class RandomSearch:
         if value > self.best.value:
             self.best = Best(float(value), np.asarray(position, float)[:2].copy())
 
-    def next_goals(self, positions, free: FreeSpace, active=None) -> np.ndarray:
+    def next_goals(self, positions, free: FreeSpace, active=None, busy_goals=None) -> np.ndarray:
+        """Random reachable goals for the ``active`` robots (``busy_goals`` is not used)."""
         x = np.asarray(positions, float).reshape(-1, 2)
         active = np.ones(len(x), bool) if active is None else np.asarray(active, bool)
         goals = x.copy()

@@ -19,8 +19,11 @@ operator knows) and the true pose. The switch-on without ``after`` uses the trut
 exploration stage's ``CoverageMeter``): 90 % of the reachable free space is mapped, or the
 global map's known free area has stopped growing (less than 1 % in 20 s).
 
-An iteration: every localized searcher gets a goal; when all of them have reached theirs or
-given up (``GOAL_TIMEOUT``), the next goals are drawn.
+Iterations are asynchronous (each particle moves on its own clock, as robots of a swarm do:
+Pugh & Martinoli 2007): a searcher that has reached its goal or given up on it
+(``GOAL_TIMEOUT``) gets its next one at once, from the swarm's bests as they are then, instead
+of waiting for the slowest searcher. ``iterations`` counts the goals given divided by the
+searchers localized (PSO steps per particle).
 """
 
 from __future__ import annotations
@@ -50,7 +53,8 @@ SWITCH_PERIOD = 1.0  # s between switch-on checks
 GOAL_CLEARANCE = 0.35  # m from walls and unknown space of every goal (a car is 0.42 x 0.19 m)
 PLAN_RADIUS = 0.2  # m: the disk OMPL keeps clear (plus PLAN_MARGIN)
 PLAN_MARGIN = 0.05
-PLAN_TIME = 0.5  # s per plan
+PLAN_ITERATIONS = 20_000  # OMPL iterations per plan: counted, so a busy CPU changes nothing
+RETRY_SECONDS = 1.0  # s before a searcher whose plans failed is given another goal
 GOAL_TOLERANCE = 0.4  # m: arrived
 GOAL_TIMEOUT = (1.5, 5.0)  # a goal is given up after 1.5 x (path length / speed) + 5 s,
 MAX_LEG_SECONDS = 40.0  # and after 40 s at most, so that one slow car does not stall the swarm
@@ -99,6 +103,7 @@ class Searcher:
     localized_at: float | None = None
     goal: np.ndarray | None = None
     deadline: float = 0.0
+    retry_at: float = 0.0  # no new goal before this time (s) after failed plans
     goals: int = 0
     plan_failures: int = 0
     distance_at_on: float = 0.0
@@ -170,7 +175,7 @@ class SearchStage:
         self.switched_on_at: float | None = None
         self.found_by: str | None = None
         self.found_at: float | None = None
-        self.iterations = 0
+        self.goals_given = 0
         self.plans = 0
         self._turns: list[SensorFrame] = []
 
@@ -195,7 +200,7 @@ class SearchStage:
     # --- the step ------------------------------------------------------------------------------
     def step(self, t: float, global_map: GlobalMap | None, rec) -> None:
         """Switch on when due, then each turn of a searcher through the localization service
-        and the signal, then new goals when the iteration is over."""
+        and the signal, then new goals for the searchers done with theirs."""
         turns, self._turns = self._turns, []
         if self.found_at is not None:
             return
@@ -208,8 +213,9 @@ class SearchStage:
             if self.found_at is not None:
                 self.stop_all()
                 return
-        if self.iteration_over(t):
-            self.next_goals(t, rec)
+        idle = self.idle(t)
+        if idle:
+            self.next_goals(t, idle, rec)
 
     def switch_on(self, t: float, global_map: GlobalMap, rec) -> None:
         """Freeze the global map, set up the localization service and the free space."""
@@ -250,13 +256,11 @@ class SearchStage:
             rec.search_event(f"{s.name} found the target at {t:.1f} s")
 
     # --- the iterations ------------------------------------------------------------------------
-    def iteration_over(self, t: float) -> bool:
-        """True when no localized searcher is still on its way (each arrived or gave up)."""
-        active = [s for s in self.searchers.values() if s.localized]
-        if not active:
-            return False
-        for s in active:
-            if s.goal is None:
+    def idle(self, t: float) -> list[Searcher]:
+        """The localized searchers without a goal, once those that arrived (or whose time
+        ran out) are parked; not those waiting to retry after failed plans."""
+        for s in self.searchers.values():
+            if not s.localized or s.goal is None:
                 continue
             pose = s.tracker.state.pose
             driver = self.sim.cars[s.name].driver
@@ -265,21 +269,35 @@ class SearchStage:
             )
             if arrived or t >= s.deadline:
                 self.park(s)
-        return all(s.goal is None for s in active)
+        return [
+            s
+            for s in self.searchers.values()
+            if s.localized and s.goal is None and t + 1e-9 >= s.retry_at
+        ]
 
-    def next_goals(self, t: float, rec) -> None:
-        """One iteration: goals for every localized searcher, planned and sent."""
-        names = list(self.searchers)
-        positions = np.zeros((len(names), 2))
-        active = np.zeros(len(names), bool)
+    @property
+    def iterations(self) -> int:
+        """PSO steps per particle: goals given over the searchers ever localized."""
+        localized = sum(s.localized_at is not None for s in self.searchers.values())
+        return self.goals_given // max(localized, 1)
+
+    def next_goals(self, t: float, idle: list[Searcher], rec) -> None:
+        """Goals for the ``idle`` searchers, from every localized searcher's position (the
+        others are on their way), planned and sent."""
+        positions = np.zeros((len(self.searchers), 2))
+        active = np.zeros(len(self.searchers), bool)
         for s in self.searchers.values():
             if s.localized:
-                positions[s.index], active[s.index] = s.tracker.state.pose[:2], True
-        goals = self.search.next_goals(positions, self.free, active)
-        self.iterations += 1
-        for s in self.searchers.values():
-            if active[s.index]:
-                self.send(s, goals[s.index], t)
+                positions[s.index] = s.tracker.state.pose[:2]
+        for s in idle:
+            active[s.index] = True
+        busy = [s.goal for s in self.searchers.values() if s.goal is not None]
+        goals = self.search.next_goals(positions, self.free, active, np.array(busy).reshape(-1, 2))
+        self.goals_given += len(idle)
+        for s in idle:
+            self.send(s, goals[s.index], t)
+            if s.goal is None:
+                s.retry_at = t + RETRY_SECONDS
         sent = [s.goal for s in self.searchers.values() if s.goal is not None]
         if sent:
             world = se2.transform_points(self.map.frame_to_world, np.array(sent))
@@ -326,7 +344,7 @@ class SearchStage:
         try:
             result = plan_path(
                 self.map.grid, tuple(start), tuple(goal), planner="rrtconnect", space="r2",
-                radius=PLAN_RADIUS, margin=PLAN_MARGIN, time_limit=PLAN_TIME,
+                radius=PLAN_RADIUS, margin=PLAN_MARGIN, iterations=PLAN_ITERATIONS,
                 seed=(self.seed * 7919 + self.plans) % (2**31 - 2),
             )  # fmt: skip
         except FleetslamError:

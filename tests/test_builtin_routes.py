@@ -40,7 +40,18 @@ def drive_only(name: str, tmp_path):
         bare = spec.model_copy(update={"robots": robots, "plan": None, "duration": duration})
     else:
         robots = [r.model_copy(update={"slam": None}) for r in spec.robots]
-        bare = spec.model_copy(update={"robots": robots, "merge": None, "plan": None})
+        # the searchers of a target search stay parked until it switches on, which needs the
+        # merged map: the mapping cars' routes are driven by its switch-on time
+        duration = spec.search.after if spec.search and spec.search.after else spec.duration
+        bare = spec.model_copy(
+            update={
+                "robots": robots,
+                "merge": None,
+                "plan": None,
+                "search": None,
+                "duration": duration,
+            }  # fmt: skip
+        )
     result = run_scenario(bare, tmp_path / "run", path.parent, record=False)
     return spec, result.metrics["robots"]
 

@@ -86,9 +86,33 @@ def test_pso_converges_on_a_smooth_signal_with_goals_always_on_free_cells():
     assert np.median(np.linalg.norm(x - source, axis=1)) < 3.0
 
 
+def test_asynchronous_steps_move_only_the_idle_robots_away_from_busy_goals():
+    grid = open_room()
+    free = FreeSpace(grid, clearance=0.35)
+    swarm = ParticleSwarm(3, PsoParams(), np.random.default_rng(0))
+    x = np.array([[5.0, 5.0], [10.0, 10.0], [15.0, 5.0]])
+    for i, xi in enumerate(x):
+        for _ in range(5):
+            swarm.observe(i, xi, -np.linalg.norm(xi - [10.0, 10.0]))
+    active = np.array([True, False, False])
+    busy = np.array([[10.0, 10.0]])  # robot 1 drives to the best place found so far
+    goals = swarm.next_goals(x, free, active, busy_goals=busy)
+    np.testing.assert_array_equal(goals[1:], x[1:])  # the others drive on
+    assert free.is_valid(goals[0]) and not np.allclose(goals[0], x[0])
+    alone = ParticleSwarm(3, PsoParams(), np.random.default_rng(0))
+    for i, xi in enumerate(x):
+        for _ in range(5):
+            alone.observe(i, xi, -np.linalg.norm(xi - [10.0, 10.0]))
+    unpushed = alone.next_goals(x, free, active)
+    # the same draws: only the busy goal's push differs, and it pushes away from that goal
+    assert np.linalg.norm(goals[0] - busy[0]) >= np.linalg.norm(unpushed[0] - busy[0]) - 1e-9
+
+
 def test_repulsion_pushes_close_goals_apart_and_leaves_far_ones():
     push = repulsion([[0.0, 0.0], [1.0, 0.0], [10.0, 0.0]], gain=1.0, radius=2.0)
     np.testing.assert_allclose(push, [[-0.5, 0], [0.5, 0], [0, 0]])
+    fixed = repulsion([[0.0, 0.0]], gain=1.0, radius=2.0, fixed=[[1.0, 0.0]])
+    np.testing.assert_allclose(fixed, [[-0.5, 0]])
     assert np.isfinite(repulsion([[1.0, 1.0], [1.0, 1.0]], 1.0, 2.0)).all()
 
 

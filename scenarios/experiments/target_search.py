@@ -26,7 +26,8 @@ from fleetslam.scenarios.schema import parse_scenario, resolve_scenario_path
 
 SCENARIO = "office_search"
 ALGORITHMS = ("pso", "random")
-QUICK = {"duration": 130.0, "after": 100.0, "searchers": 3}  # the reduced form the tests run
+# the reduced form the tests run: the report's machinery on a partly mapped office
+QUICK = {"duration": 60.0, "after": 40.0, "searchers": 2}
 
 
 def search_cases(runs: int, quick: bool) -> list[dict]:
@@ -110,7 +111,8 @@ def search_report(pairs, out_dir: Path, quick: bool) -> list[Path]:
         "counts as a failure. Localization error: each searcher's median over its localized "
         "scans (world frame, so the global map's own placement error is in it), median over "
         "searchers and runs. The paper gives no numbers for this experiment (Fig. 4 shows one "
-        "run)." + (" Reduced form: 30 s of search, three searchers." if quick else ""),
+        "run)."
+        + (" Reduced form: 40 s of mapping, 20 s of search, two searchers." if quick else ""),
         "## Target search: improved PSO against random goals\n\n" + table,
     ]
     plt = pyplot()
