@@ -372,13 +372,9 @@ class ClosureVerifier:
     kept only if it agrees with the graph after optimisation. ``on_keep(closure)`` is told of
     every kept closure."""
 
-    def __init__(self, settings, graph: PoseGraph, stats: BackendStats, drift_rate: float,
-                 submap_half_window: int = 0):  # fmt: skip
-        """``submap_half_window``: the detector's; two closures confirm each other only if
-        their submaps' centres are more than half of it apart."""
+    def __init__(self, settings, graph: PoseGraph, stats: BackendStats, drift_rate: float):
         self.settings = s = settings
         self.graph, self.stats, self.drift_rate = graph, stats, drift_rate
-        self.independent_nodes = submap_half_window // 2
         self.loop_information = np.diag(
             [s.loop_sigma_xy**-2, s.loop_sigma_xy**-2, s.loop_sigma_theta**-2]
         )
@@ -425,18 +421,13 @@ class ClosureVerifier:
         self.verify([partner, closure])
 
     def _confirming(self, closure: LoopClosure) -> LoopClosure | None:
-        """A pending closure against another submap that predicts the same pose for
-        ``closure.i`` as ``closure`` itself does (pairwise consistency, in the manner of
-        group-consistency checks: two independent matches that imply one correction are
-        unlikely to both be aliased). Not against the same submap: where rows of shelves
-        repeat every few metres, scans a metre apart all fit the same wrong row of it and
-        agree (warehouse_6qcars, qcar3 at r = 10: four closures 3 m off, one row, against
-        nodes 0-2 bent its map to ATE 2.4-2.5 m on seeds 17, 0, 1; 0.08-0.13 m on seeds 17,
-        0-3 with this rule; the Intel log's relations error is unchanged, 0.0225 m)."""
+        """A pending closure that predicts the same pose for ``closure.i`` as ``closure``
+        itself does (pairwise consistency, in the manner of group-consistency checks: two
+        independent matches that imply one correction are unlikely to both be aliased)."""
         s, est, travel = self.settings, self.graph.estimate, self.graph.travel
         mine = se2.compose(est[closure.j], closure.relative_pose)
         for p in reversed(self._pending):
-            if abs(p.j - closure.j) <= self.independent_nodes:
+            if p.i == closure.i and p.j == closure.j:
                 continue
             theirs = se2.compose(
                 se2.compose(est[p.j], p.relative_pose), se2.relative(est[p.i], est[closure.i])
@@ -504,9 +495,7 @@ class SlamBackend:
         self.stats = BackendStats()
         self.graph = PoseGraph(g)
         self.detector = LoopDetector(d)
-        self.verifier = ClosureVerifier(
-            v, self.graph, self.stats, d.drift_rate, d.submap_half_window
-        )
+        self.verifier = ClosureVerifier(v, self.graph, self.stats, d.drift_rate)
         self.verifier.on_keep = self._closed
         self._stamps: list[float] = []
         self._points: list[np.ndarray] = []

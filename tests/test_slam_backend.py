@@ -114,21 +114,6 @@ def test_robot_that_does_not_move():
     assert b.loop_closures == [] and b.stats.attempts == 0
 
 
-def test_aliases_of_one_submap_do_not_confirm_each_other():
-    """Shelf rows repeat: scans a metre apart all match the same submap one row off and agree
-    with each other. Only a closure against another submap confirms a large correction."""
-    rng = np.random.default_rng(2)
-    truth = _circle()
-    b = _graph_only(truth, _drifting(truth, rng))
-    alias = (0.0, 1.5, 0.0)  # one row off
-    now = b.graph.travel[-1]
-    b.verifier.offer(_closure(truth, 59, 0, alias), now)
-    b.verifier.offer(_closure(truth, 58, 2, alias), now)  # node 2: in node 0's submap
-    assert b.loop_closures == [] and b.stats.pending == 2 and b.stats.confirmed == 0
-    b.verifier.offer(_closure(truth, 57, 10, alias), now)  # another submap, the same story
-    assert b.stats.confirmed == 1
-
-
 def test_make_backend_checks_option_names():
     assert make_backend({"loop_radius": 2.0}).loop_radius == 2.0
     with pytest.raises(FleetslamError, match="did you mean 'loop_radius'"):
