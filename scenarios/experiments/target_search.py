@@ -83,6 +83,8 @@ def search_report(pairs, out_dir: Path, quick: bool) -> list[Path]:
                 len(v),
                 100.0 * mean([x["found"] for x in v]),
                 median([x["time_s"] for x in found]),
+                # a failure counts as its whole search: every run enters, none flatters
+                median([x["time_s"] if x["found"] else x["search_seconds"] for x in v]),
                 median([x["distance_m"] for x in found]),
                 median([x["iterations"] for x in found]),
                 f"{sum(x['localized'] for x in v)}/{sum(x['searchers'] for x in v)}",
@@ -95,6 +97,7 @@ def search_report(pairs, out_dir: Path, quick: bool) -> list[Path]:
             "runs",
             "success %",
             "median time to find (s)",
+            "median time, all runs (s)",
             "median distance (m)",
             "median iterations",
             "searchers localized",
@@ -108,8 +111,10 @@ def search_report(pairs, out_dir: Path, quick: bool) -> list[Path]:
         "map and search for the target (found: a searcher within 1.5 m in line of sight). "
         "Time and distance (summed over the searchers) from switch-on to found, medians over "
         "the runs that found it; a run that does not find it within the scenario's duration "
-        "counts as a failure. Localization error: each searcher's median over its localized "
-        "scans (world frame, so the global map's own placement error is in it), median over "
+        "counts as a failure, and in 'median time, all runs' as its whole search time (a lower "
+        "bound of its time to find: a lucky early find cannot hide the failures). "
+        "Localization error: each searcher's median over its localized scans (world frame, "
+        "so the global map's own placement error is in it), median over "
         "searchers and runs. The paper gives no numbers for this experiment (Fig. 4 shows one "
         "run)."
         + (" Reduced form: 40 s of mapping, 20 s of search, two searchers." if quick else ""),
