@@ -240,3 +240,28 @@ def test_cli_refuses_a_target_outside_the_world_with_exit_2(tmp_path):
     assert done.returncode == 2, done.stderr
     assert "search.target (45, 5) is outside the world" in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_without_after_the_search_switches_on_once_the_map_stops_growing(tmp_path):
+    """No ``after``: the searchers switch on when the mapping is done, here when the mapping
+    car's map (no merger: its own map is the global one) stops growing after its route."""
+    from fleetslam.scenarios.runner import run_scenario
+    from tests.test_exploration import ROOMS
+
+    raw = {
+        "name": "rooms_search",
+        "seed": 2,
+        "duration": 70,
+        "world": {"walls": ROOMS},
+        "robots": [{"name": "m", "start": [1.5, 1.5, 0.0], "route": [[10.5, 1.5]],
+                    "slam": {"r": 10, "T": 2.5}}],
+        "search": {"target": [6.0, 2.3], "robots": [
+            {"name": "s", "start": [2.5, 2.4, 0.0], "lidar": {"beams": 360, "max_range": 8}}
+        ]},
+    }  # fmt: skip
+    result = run_scenario(parse_scenario(raw), tmp_path / "run", record=False, slam_workers=0)
+    m = result.metrics["search"]
+    assert m["switched_on_s"] is not None and m["switched_on_s"] > 12.0  # after the route
+    assert "stopped growing" in m["switch_reason"] or "coverage" in m["switch_reason"]
+    s = m["searchers"]["s"]
+    assert s["localized"] and s["goals"] > 0 and m["localization_error_m"]["s"] < 0.15, m
