@@ -57,6 +57,11 @@ PLACEMENT_AGREE_DEG = 2.0  # degrees
 GUARD_PERIOD = 0.2  # simulated s between checks that no car drives into another
 GUARD_AHEAD = 2.5  # m of a car's path ahead that must keep GUARD_GAP from the other cars
 GUARD_GAP = 0.7  # m between path and another car's centre (two half-lengths and a margin)
+# the safety stop on the car's own lidar: returns in the strip ahead of its front (QCar: half
+# length 0.21 m, half width 0.095 m) that it would reach within the next guard period or two
+STOP_AHEAD = (0.21, 0.5)  # m: the strip from the car's centre along its heading
+STOP_HALF_WIDTH = 0.15  # m
+STOP_RETURNS = 2  # returns in the strip that stop it (one can be noise)
 COVERAGE_PERIOD = 2.0  # simulated s between coverage measurements
 DECISION_RESOLUTION = 0.1  # m/cell of the fused map the decisions are made on
 COVERAGE_RESOLUTION = 0.1  # m/cell of the truth raster coverage is scored on
@@ -260,6 +265,9 @@ class ExplorationStage:
         self.blacklist: list[Blacklisted] = []
         self.next_decision, self.next_coverage, self.decisions = 0.0, 0.0, 0
         self.next_guard = 0.0
+        self.mounts = {r.name: np.asarray(r.lidar.mount, float) for r in scenario.robots}
+        self.scans: dict[str, np.ndarray] = {}  # by exploring car: its latest turn, car frame
+        self.safety_stops = 0
         # by car: (the global map of the merge it was last seen in, its transform, trusted)
         self.placements: dict[str, tuple[OccupancyMap, Similarity2D, bool]] = {}
 
@@ -275,6 +283,14 @@ class ExplorationStage:
         return self.finished_at is not None
 
     # --- the step ------------------------------------------------------------------------------
+    def see(self, frames) -> None:
+        """Keep each exploring car's latest lidar turn (its points in the car's frame) for the
+        safety stop: what the car itself sees, not what the maps say."""
+        for frame in frames:
+            if frame.robot in self.explorers:
+                points = frame.scan.points()
+                self.scans[frame.robot] = se2.transform_points(self.mounts[frame.robot], points)
+
     def step(self, t: float, rec) -> None:
         """Guard (every GUARD_PERIOD), decide (every EXPLORE_PERIOD) and measure coverage
         (every COVERAGE_PERIOD)."""
@@ -292,9 +308,12 @@ class ExplorationStage:
             self.measure(t)
 
     def guard(self, rec) -> None:
-        """Stop a car whose path runs into another car within GUARD_AHEAD metres: the central
-        node knows where the merged cars are (their SLAM poses on the global map), and the
-        next decision plans round the stopped one. Unmerged cars share no frame: no guard."""
+        """Stop a car about to run into what its own lidar sees ahead (``safety_stop``), and a
+        car whose path runs into another car within GUARD_AHEAD metres: the central node knows
+        where the merged cars are (their SLAM poses on the global map), and the next decision
+        plans round the stopped one. Unmerged cars share no frame: no guard between them."""
+        for explorer in self.explorers.values():
+            self.safety_stop(explorer, rec)
         if self.merger is None:
             return
         placed = {}  # every merged car, exploring or not: its map -> global transform
@@ -315,6 +334,29 @@ class ExplorationStage:
             if gaps.size and gaps.min() < GUARD_GAP:
                 self.explorers[name].mission = None
                 self.hold(self.explorers[name], rec, f"{name}: a car ahead, stopping")
+
+    def safety_stop(self, explorer: Explorer, rec) -> None:
+        """A car driving a mission forwards with STOP_RETURNS of its latest scan's returns in
+        the strip STOP_AHEAD x STOP_HALF_WIDTH ahead of it backs off, its goal blacklisted,
+        and re-plans, as after a bump but before it: merge and SLAM errors move a planned
+        path in the world, and pure pursuit cuts corners."""
+        scan = self.scans.get(explorer.name)
+        car = self.sim.cars[explorer.name]
+        if explorer.mission is None or scan is None or isinstance(car.driver, BackUp):
+            return
+        if car.speed <= 0:
+            return
+        near, far = STOP_AHEAD
+        ahead = (scan[:, 0] > near) & (scan[:, 0] < far) & (np.abs(scan[:, 1]) < STOP_HALF_WIDTH)
+        if int(np.count_nonzero(ahead)) < STOP_RETURNS:
+            return
+        until = self.next_guard + BLACKLIST_SECONDS
+        self.blacklist.append(Blacklisted(explorer.name, explorer.mission.goal, until))
+        explorer.replans += 1
+        self.safety_stops += 1
+        self.sim.set_driver(explorer.name, BackUp(backwards=True))
+        self.end_mission(explorer)
+        rec.explore_event(f"{explorer.name}: obstacle ahead, backing off and re-planning", "WARN")
 
     def trusted_placement(self, name: str) -> tuple | None:
         """The runner's placement of car ``name`` on the global map once two merges in a row
@@ -572,6 +614,7 @@ class ExplorationStage:
             "distance_m": float(sum(self.sim.cars[n].distance_m for n in self.explorers)),
             "until_coverage": self.until,
             "finished_at_s": self.finished_at,
+            "safety_stops": self.safety_stops,
             "robots": {
                 name: {
                     "goals": e.goals,

@@ -219,6 +219,8 @@ class Runner:
             if self.search is not None:
                 frames = self.search.take(frames)  # the searchers' turns go to the search
             self.observe(frames)
+            if self.explorer is not None:
+                self.explorer.see(frames)  # for its safety stop
             with timed("recording"):
                 self.record_paths_and_maps()
             self.apply_faults()

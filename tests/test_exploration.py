@@ -225,7 +225,7 @@ ROOMS = [
 def test_two_cars_explore_three_rooms_to_90_percent(tmp_path):
     """Two cars on their own maps (no merger: coverage is what either car's map marks free)
     explore the rooms: >= 90 % coverage, measured on the truth, without driving into each
-    other."""
+    other or into a wall."""
     raw = {
         "name": "rooms",
         "seed": 3,
@@ -247,6 +247,9 @@ def test_two_cars_explore_three_rooms_to_90_percent(tmp_path):
     assert result.metrics["sim_seconds"] <= 60  # until_coverage ends the run early or on time
     robots = result.metrics["robots"]
     assert all(robots[n]["car_collisions"] == 0 for n in ("a", "b"))
+    # the safety stop on the car's own lidar: it backs off before the wall (3 bumps without)
+    assert all(robots[n]["collisions"] == 0 for n in ("a", "b"))
+    assert explored["safety_stops"] >= 1
     assert explored["distance_m"] == pytest.approx(
         robots["a"]["distance_m"] + robots["b"]["distance_m"]
     )
