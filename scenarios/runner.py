@@ -234,7 +234,7 @@ class Runner:
                     self.explorer.step(self.sim.t, self.rec)
             with timed("search"):
                 if self.search is not None:
-                    self.search.step(self.sim.t, self.search_map(), self.rec)
+                    self.search.step(self.sim.t, self.search_map, self.rec)
             with timed("checkpoint"):
                 if self.checkpoint_clock.due(self.sim.t):
                     self.write_metrics(self.metrics(interrupted=True, score_maps=False))

@@ -130,24 +130,30 @@ class SwitchOn:
         self.next_check = 0.0
         self.reason: str | None = None
 
-    def due(self, t: float, global_map: GlobalMap | None) -> bool:
-        if global_map is None or t + 1e-9 < self.next_check:
-            return False
+    def due(self, t: float, latest: Callable[[], GlobalMap | None]) -> GlobalMap | None:
+        """The map to switch on with at ``t`` s, or None (not yet). ``latest()`` gives the
+        global map now; it is asked only every SWITCH_PERIOD (rendering a car's map is not
+        for every physics step)."""
+        if t + 1e-9 < self.next_check:
+            return None
+        global_map = latest()
+        if global_map is None:
+            return None
         self.next_check = t + SWITCH_PERIOD
         if self.after is not None:
             self.reason = f"after {self.after:g} s"
-            return t + 1e-9 >= self.after
+            return global_map if t + 1e-9 >= self.after else None
         coverage = self.coverage(global_map)
         if coverage >= SWITCH_COVERAGE:
             self.reason = f"coverage {coverage:.0%}"
-            return True
+            return global_map
         area = coarse_free_area(global_map.grid)
         self.areas.append((t, area))
         old = [a for s, a in self.areas if s <= t - STALL_SECONDS + 1e-9]
         if old and area < (1.0 + STALL_GROWTH) * old[-1]:
             self.reason = f"the global map stopped growing at {coverage:.0%} coverage"
-            return True
-        return False
+            return global_map
+        return None
 
 
 class SearchStage:
@@ -198,14 +204,16 @@ class SearchStage:
         return [f for f in frames if f.robot not in self.searchers] if mine else frames
 
     # --- the step ------------------------------------------------------------------------------
-    def step(self, t: float, global_map: GlobalMap | None, rec) -> None:
-        """Switch on when due, then each turn of a searcher through the localization service
-        and the signal, then new goals for the searchers done with theirs."""
+    def step(self, t: float, latest_map: Callable[[], GlobalMap | None], rec) -> None:
+        """Switch on when due (``latest_map()``: the global map now), then each turn of a
+        searcher through the localization service and the signal, then new goals for the
+        searchers done with theirs."""
         turns, self._turns = self._turns, []
         if self.found_at is not None:
             return
         if self.switched_on_at is None:
-            if not self.switch.due(t, global_map):
+            global_map = self.switch.due(t, latest_map)
+            if global_map is None:
                 return  # parked and silent until then
             self.switch_on(t, global_map, rec)
         for frame in turns:
