@@ -74,6 +74,7 @@ from fleetslam.merge.pipeline import merge_maps  # noqa: E402
 from fleetslam.merge.prior import MapPrior, check_against  # noqa: E402
 from fleetslam.merge.refinement import WallICP  # noqa: E402
 from fleetslam.merge.result import Similarity2D  # noqa: E402
+from fleetslam.scenarios.experiments.bench_merge import feature_pair_of  # noqa: E402
 from fleetslam.slam import se2  # noqa: E402
 from fleetslam.slam.map_server import read_map  # noqa: E402
 from fleetslam.slam.occupancy_map import OccupancyMap  # noqa: E402
@@ -91,7 +92,7 @@ def variants(methods, dense_search: str | None, detectors=()) -> list[tuple[str,
     with and without the dense fallback."""
     out = []
     for d in detectors:
-        det, desc = d.split("+", 1) if "+" in d else (d, "sift" if d == "kaze" else d)
+        det, desc = feature_pair_of(d)
         given = {"detector": det, "descriptor": desc}
         out.append((f"feature+{d}", "feature", given))
         out.append((f"feature+{d} [no dense]", "feature", {**given, "dense_fallback": False}))

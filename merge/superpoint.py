@@ -29,6 +29,7 @@ functions only, and ``require_torch`` turns its absence into one FleetslamError.
 from __future__ import annotations
 
 import functools
+import io
 import json
 import os
 from dataclasses import asdict, dataclass
@@ -39,6 +40,7 @@ import cv2
 import numpy as np
 
 from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.output import write_atomic
 
 CELL = 8  # pixels per output cell: three 2x2 poolings
 INSTALL_HINT = (
@@ -158,10 +160,9 @@ def save_weights(model, path: str | Path, meta: dict | None = None) -> Path:
     }
     arrays["__config__"] = np.array(json.dumps(asdict(model.config)))
     arrays["__meta__"] = np.array(json.dumps(meta or {}))
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    tmp.replace(path)
-    return path
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return write_atomic(path, buffer.getvalue())
 
 
 def load_weights(path: str | Path):
@@ -267,12 +268,6 @@ class SuperPoint:
             logits, desc = self.model(to_tensor(image))
             heat = heatmap_from_logits(logits)[0, :h, :w].numpy()
         return heat, desc
-
-    def features(self, image: np.ndarray, mask: np.ndarray | None = None):
-        """(keypoints (N, 3) as x, y, probability; descriptors (N, D) float32 unit norm)."""
-        heat, desc = self.run(image)
-        kps = select_keypoints(heat, self.options, mask)
-        return kps, sample_descriptors(desc, kps[:, :2])
 
 
 class SuperPointFeature2D:

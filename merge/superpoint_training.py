@@ -46,6 +46,7 @@ from fleetslam.merge.superpoint import (
     save_weights,
     select_keypoints,
 )
+from fleetslam.slam.output import strict_json, write_atomic
 
 UNKNOWN_GREY, BLUR, WALL_RADIUS = 128, 1.0, 1  # as the feature merger renders (FeatureOptions)
 
@@ -632,5 +633,5 @@ def train(
     params = parameter_count(trainer.model)
     save_weights(trainer.model, weights, {**meta, "stage": "done", "parameters": params})
     summary = {**meta, "parameters": params, "seconds": seconds, "log": asdict(record)}
-    (out / "training.json").write_text(json.dumps(summary, indent=1) + "\n")
+    write_atomic(out / "training.json", json.dumps(strict_json(summary), indent=1) + "\n")
     return TrainingResult(weights, record, params, seconds)

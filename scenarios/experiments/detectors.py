@@ -40,12 +40,18 @@ from fleetslam.scenarios.experiments.report import (
     write_csv,
 )
 
-DETECTORS = ["kaze", "akaze", "sift", "orb", "superpoint"]
 # (detector, descriptor): each detector with its own descriptor as in the paper's figures, and
 # KAZE + SIFT, the feature merger's default (the feature-based merging paper's pairing)
 # and SuperPoint keypoints described by SIFT (its own descriptor is the weaker half, measured)
-FEATURES = [(d, d) for d in DETECTORS[:1]] + [("kaze", "sift")] + [(d, d) for d in DETECTORS[1:]]
-FEATURES.append(("superpoint", "sift"))
+FEATURES = [
+    ("kaze", "kaze"),
+    ("kaze", "sift"),
+    ("akaze", "akaze"),
+    ("sift", "sift"),
+    ("orb", "orb"),
+    ("superpoint", "superpoint"),
+    ("superpoint", "sift"),
+]
 MODELS = ["rigid", "similarity"]
 REF = (20.0, 2.5)  # the fixed map: the paper matches the maps against those of T ~ 2.5 Hz
 SURF_NOTE = (
