@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from fleetslam.merge.refinement import wall_points
 from fleetslam.slam import correlative, se2
 from fleetslam.slam.occupancy_map import OccupancyMap
 from fleetslam.slam.scan_matcher import (
@@ -88,12 +89,6 @@ class GlobalMatch:
         return self.alternative_score / self.score if self.score > 0 else 1.0
 
 
-def map_points(grid: OccupancyMap) -> np.ndarray:
-    """Centres (N, 2) of the occupied cells of ``grid`` in its frame (metres)."""
-    rows, cols = np.nonzero(grid.occupied)
-    return grid.cell_to_world(rows, cols).reshape(-1, 2)
-
-
 class MapLocalizer:
     """Localizes scans in one global map: ``relocalize`` (global search) and ``track``
     (around a prediction). Holds the map's two likelihood fields; stateless otherwise."""
@@ -101,7 +96,7 @@ class MapLocalizer:
     def __init__(self, grid: OccupancyMap, params: LocalizerParams | None = None):
         self.grid = grid
         self.params = p = params or LocalizerParams()
-        points = map_points(grid)
+        points = wall_points(grid)
         xmin, xmax, ymin, ymax = grid.extent()
         bounds = (xmin, xmax, ymin, ymax)
         self.fine: LikelihoodField = build_field(points, grid.resolution, p.sigma, bounds)

@@ -35,7 +35,7 @@ import numpy as np
 
 from fleetslam.merge.localization import MapLocalizer, ScanTracker
 from fleetslam.planning.following import waypoints
-from fleetslam.planning.plan import plan_path
+from fleetslam.planning.plan import plan_path, polyline_length
 from fleetslam.planning.pso import FreeSpace, make_search
 from fleetslam.scenarios.exploration import CoverageMeter
 from fleetslam.scenarios.schema import Scenario, SearchSpec
@@ -120,12 +120,12 @@ def coarse_free_area(grid: OccupancyMap) -> float:
 
 
 class SwitchOn:
-    """When the searchers switch on: at ``after`` s, or (None) once ``coverage(map)`` reaches
+    """When the searchers switch on: at ``after`` s, or (None) once the coverage ``meter`` gives
     SWITCH_COVERAGE or the map's free area stalls (less than STALL_GROWTH in STALL_SECONDS)."""
 
-    def __init__(self, after: float | None, coverage: Callable[[GlobalMap], float]):
+    def __init__(self, after: float | None, meter: CoverageMeter | None):
         self.after = after
-        self.coverage = coverage
+        self.meter = meter  # needed without ``after``
         self.areas: list[tuple[float, float]] = []  # (t, free area m^2)
         self.next_check = 0.0
         self.reason: str | None = None
@@ -143,7 +143,7 @@ class SwitchOn:
         if self.after is not None:
             self.reason = f"after {self.after:g} s"
             return global_map if t + 1e-9 >= self.after else None
-        coverage = self.coverage(global_map)
+        coverage = self.meter.measure([(global_map.grid, global_map.frame_to_world)])
         if coverage >= SWITCH_COVERAGE:
             self.reason = f"coverage {coverage:.0%}"
             return global_map
@@ -174,8 +174,9 @@ class SearchStage:
         self.search = make_search(
             spec.algorithm, len(spec.robots), np.random.default_rng([seed, SEARCH_STREAM])
         )
-        meter = CoverageMeter(walls, mapper_starts)
-        self.switch = SwitchOn(spec.after, lambda m: meter.measure([(m.grid, m.frame_to_world)]))
+        # the truth raster is only needed when no ``after`` is given
+        meter = CoverageMeter(walls, mapper_starts) if spec.after is None else None
+        self.switch = SwitchOn(spec.after, meter)
         self.map: GlobalMap | None = None
         self.free: FreeSpace | None = None
         self.switched_on_at: float | None = None
@@ -319,14 +320,19 @@ class SearchStage:
         random reachable goal is tried once, then the searcher sits this iteration out."""
         pose = s.tracker.state.pose
         rng = np.random.default_rng([self.seed, self.plans, s.index])
-        for target in (goal, self.free.sample(rng, origin=pose[:2])):
+
+        def targets():  # the random goal is drawn only if the first cannot be driven
+            yield goal
+            yield self.free.sample(rng, origin=pose[:2])
+
+        for target in targets():
             if target is None or np.hypot(*(target - pose[:2])) <= GOAL_TOLERANCE:
                 continue
             path = self.plan(pose, target)
             if path is None:
                 s.plan_failures += 1
                 continue
-            length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+            length = polyline_length(path)
             s.goal, s.goals = np.asarray(target, float), s.goals + 1
             leg = min(GOAL_TIMEOUT[0] * length / s.speed + GOAL_TIMEOUT[1], MAX_LEG_SECONDS)
             s.deadline = t + leg
