@@ -179,13 +179,15 @@ def find_frontiers(
     min_cells: int = 3,
     reach_m: float = 1.0,
     gain_radius_m: float = 2.0,
+    mask: np.ndarray | None = None,
 ) -> list[Frontier]:
     """The frontiers of ``grid`` (8-connected components of ``frontier_mask`` of at least
     ``min_cells`` cells) that have a goal: a ``standable`` cell ((H, W) bool, e.g. ``passable``)
     joined to the frontier through free cells within ``reach_m`` metres, the one nearest the
     frontier's centroid. Frontiers without one are left out (a car could not get near them).
-    ``gain_m2`` is ``unknown_area(grid, gain_radius_m)`` at the goal. Largest first."""
-    mask = frontier_mask(grid)
+    ``gain_m2`` is ``unknown_area(grid, gain_radius_m)`` at the goal. Largest first. ``mask``:
+    ``frontier_mask(grid)`` when the caller has it already."""
+    mask = frontier_mask(grid) if mask is None else mask
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask.astype(np.uint8), 8)
     gain = unknown_area(grid, gain_radius_m)
     free = grid.free.astype(np.uint8)

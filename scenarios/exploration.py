@@ -321,8 +321,8 @@ class ExplorationStage:
             if (where := self.trusted_placement(name)) is not None:
                 placed[name] = where[1]
         positions = {
-            name: t.apply(np.asarray(self.robots[name].slam.pose[None, :2], float))[0]
-            for name, t in placed.items()
+            name: to_global.apply(np.asarray(self.robots[name].slam.pose[None, :2], float))[0]
+            for name, to_global in placed.items()
         }
         for name in [n for n in self.explorers if n in placed]:
             to_global, mission = placed[name], self.explorers[name].mission
@@ -350,13 +350,21 @@ class ExplorationStage:
         ahead = (scan[:, 0] > near) & (scan[:, 0] < far) & (np.abs(scan[:, 1]) < STOP_HALF_WIDTH)
         if int(np.count_nonzero(ahead)) < STOP_RETURNS:
             return
-        until = self.next_guard + BLACKLIST_SECONDS
+        self.safety_stops += 1
+        why = f"{explorer.name}: obstacle ahead, backing off and re-planning"
+        # set aside from the next guard check on (a guard period longer than after a bump)
+        self.abandon(explorer, self.next_guard + BLACKLIST_SECONDS, why, rec, backwards=True)
+
+    def abandon(self, explorer: Explorer, until: float, why: str, rec,
+                backwards: bool | None = None) -> None:  # fmt: skip
+        """Give up the car's goal: set aside until ``until`` s, a re-plan counted, the car
+        backing off first unless ``backwards`` is None (True: reversing), and ``why`` said."""
         self.blacklist.append(Blacklisted(explorer.name, explorer.mission.goal, until))
         explorer.replans += 1
-        self.safety_stops += 1
-        self.sim.set_driver(explorer.name, BackUp(backwards=True))
+        if backwards is not None:
+            self.sim.set_driver(explorer.name, BackUp(backwards))
         self.end_mission(explorer)
-        rec.explore_event(f"{explorer.name}: obstacle ahead, backing off and re-planning", "WARN")
+        rec.explore_event(why, "WARN")
 
     def trusted_placement(self, name: str) -> tuple | None:
         """The runner's placement of car ``name`` on the global map once two merges in a row
@@ -418,7 +426,7 @@ class ExplorationStage:
         frontiers = [
             f
             for f in find_frontiers(
-                grid, passable(grid, required), MIN_FRONTIER_CELLS, REACH, GAIN_RADIUS
+                grid, passable(grid, required), MIN_FRONTIER_CELLS, REACH, GAIN_RADIUS, frontier
             )  # fmt: skip
             if not self.blacklisted(np.array(f.goal), frame)
         ]
@@ -455,7 +463,7 @@ class ExplorationStage:
                 break
             i, f = waiting[pairs[0][0]], pairs[0][1]
             tries += 1
-            path = self.plan(grids[i], needy[i], starts[i], frontiers[f].goal, t)
+            path = self.plan(grids[i], needy[i], starts[i], frontiers[f].goal)
             if path is None:
                 costs[i, f] = np.inf  # the next best frontier
                 continue
@@ -477,35 +485,29 @@ class ExplorationStage:
         if mission is None:
             return not isinstance(driver, BackUp) or driver.finished
         if car.bumps > mission.bumps:  # off the wall (or car) first, then a new goal
-            self.blacklist.append(Blacklisted(explorer.name, mission.goal, t + BLACKLIST_SECONDS))
-            explorer.replans += 1
+            why = f"{explorer.name}: bumped, backing off and re-planning"
             backwards = self.sim.cars[explorer.name].speed >= 0
-            self.sim.set_driver(explorer.name, BackUp(backwards))
-            rec.explore_event(f"{explorer.name}: bumped, backing off and re-planning", "WARN")
-            self.end_mission(explorer)
+            self.abandon(explorer, t + BLACKLIST_SECONDS, why, rec, backwards)
             return False
         goal = car.to_frame.apply(mission.goal[None])[0]
         near = self.frontier_near(grid, frontier, goal)
-        reason = None
         if mission.frame != frame.key:
-            reason = "its decision map changed"
-        elif driver.finished:
+            rec.explore_event(f"{explorer.name}: its decision map changed, re-planning", "WARN")
+            return self.end_mission(explorer)
+        if driver.finished:
             if near:
                 self.blacklist.append(
                     Blacklisted(explorer.name, mission.goal, t + SEEN_BLACKLIST_SECONDS)
                 )
             return self.end_mission(explorer)
-        elif not near:
+        if not near:
             return self.end_mission(explorer)
-        elif explorer.stuck(t):
-            reason = "stuck"
-        if reason is None:
-            return False
-        if reason == "stuck":
-            self.blacklist.append(Blacklisted(explorer.name, mission.goal, t + BLACKLIST_SECONDS))
-            explorer.replans += 1
-        rec.explore_event(f"{explorer.name}: {reason}, re-planning", "WARN")
-        return self.end_mission(explorer)
+        if explorer.stuck(t):
+            self.abandon(
+                explorer, t + BLACKLIST_SECONDS, f"{explorer.name}: stuck, re-planning", rec
+            )
+            return True
+        return False
 
     @staticmethod
     def end_mission(explorer: Explorer) -> bool:
@@ -531,7 +533,7 @@ class ExplorationStage:
                     return True
         return False
 
-    def plan(self, grid: OccupancyMap, car: CarView, start, goal, t: float) -> np.ndarray | None:
+    def plan(self, grid: OccupancyMap, car: CarView, start, goal) -> np.ndarray | None:
         """An OMPL path (N, 2) in the frame from the car (or the passable cell ``start``
         (row, col) nearest it) to ``goal`` through known free space, or None. First a forward
         (Dubins) path from the car's heading, which pure pursuit follows without swinging its
@@ -563,12 +565,12 @@ class ExplorationStage:
         """Give the car its path: into its own map frame (the inverse of the merger's
         transform), then the world (its start pose) for the driver."""
         back = car.to_frame.inverse()
-        path_world = se2.transform_points(car.robot.start_pose, back.apply(path))  # the driver
+        own_path = back.apply(path)
+        path_world = se2.transform_points(car.robot.start_pose, own_path)  # the driver
         self.sim.set_driver(
             car.robot.name, PurePursuit(waypoints(path_world, GOAL_SPACING), car.explorer.speed)
         )
         explorer = car.explorer
-        own_path = back.apply(path)
         explorer.mission = Mission(back.apply(goal[None])[0], frame.key, t, car.bumps, own_path)
         explorer.holding = False
         explorer.goals += 1
