@@ -98,7 +98,11 @@ class DetectionSettings:
     search_theta: float = 0.3
     drift_rate: float = 0.05
     drift_theta_per_m: float = 0.3
-    window_drifts: float = 2.0
+    # one drift, not two: a window of 2 drifts (issue 13 to session 9) found the aisle next to
+    # the true one in warehouse_6qcars (qcar3, r = 10: a closure 3 m off at a 1.6 m drift, ATE
+    # 2.4 m on 5 of 6 seeds, 0.08-0.14 m with 1); Intel 910, the Intel and fr079 bags and the
+    # simulated drives were level or better with 1 (README, "SLAM back end")
+    window_drifts: float = 1.0
     max_search_xy: float = 5.0
     min_score: float = 0.55
     max_ambiguity: float = 0.9

@@ -125,11 +125,13 @@ def test_make_backend_checks_option_names():
 def test_large_heading_drift_still_closes_correctly():
     """40+ degrees of heading drift before the revisit: the detection radius and search window
     grow with the travel since the last closure, and large corrections need a second,
-    consistent closure before they enter the graph."""
+    consistent closure before they enter the graph. This robot drifts 4.3 m in 37 m (12 %/m),
+    so its back end is told a drift rate of 10 %/m: with the default 5 %/m the true pose lies
+    outside a one-drift window and a wrong closure 4-5 m off wins (measured on seeds 3-5)."""
     rng = np.random.default_rng(3)
     truth = loop_path(150, laps=1.25)
     est = _drifting(truth, rng, bias=(0.01, 0.0, 0.008))
-    b = SlamBackend()
+    b = SlamBackend(drift_rate=0.1)
     for k in range(len(truth)):
         pose = est[0] if k == 0 else se2.compose(b.poses()[-1], se2.relative(est[k - 1], est[k]))
         b.add_node(0.4 * k, pose, scan(ROOM, truth[k], noise=0.01, rng=rng), ODOM_INFO)
