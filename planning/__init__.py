@@ -11,7 +11,7 @@ a request that cannot be met, 2 for invalid arguments).
 
 from fleetslam.planning.clearance import inflated_obstacles
 from fleetslam.planning.following import drive_segments, reached_goal, waypoints
-from fleetslam.planning.plan import PlanResult, plan_path
+from fleetslam.planning.plan import PlanResult, plan_path, valid_cells
 from fleetslam.planning.spaces import QCAR_TURNING_RADIUS_M, turning_radius
 
 __all__ = [
@@ -22,5 +22,6 @@ __all__ = [
     "plan_path",
     "reached_goal",
     "turning_radius",
+    "valid_cells",
     "waypoints",
 ]

@@ -85,6 +85,7 @@ def plan_path(
     turning_radius: float = QCAR_TURNING_RADIUS_M,
     planner_range: float | None = None,
     iterations: int | None = None,
+    clearance: np.ndarray | None = None,
 ) -> PlanResult:
     """Plan from ``start`` to ``goal`` ((x, y) or (x, y, yaw), map frame, metres and radians;
     yaw is ignored in ``r2``; in the other spaces a start or goal without yaw gets the heading
@@ -97,6 +98,9 @@ def plan_path(
     ``iterations`` (None: unbounded) stops each planner call after that many iterations
     instead of after ``time_limit`` s: the same plan for the same seed however loaded the
     machine is (runs use it: a plan cut short by a busy CPU would change a run).
+    ``clearance``: the grid's ``cell_clearance`` (H, W) metres from the blocked cells (as
+    ``allow_unknown`` decides), when the caller already has it for the same grid (None: computed
+    here).
 
     Raises FleetslamError with exit code 3 when the start or goal is outside the map, blocked or
     too close to an obstacle, or when no path is found within ``time_limit`` seconds; exit code 2
@@ -120,17 +124,19 @@ def plan_path(
 
     required = radius + margin
     step = VERIFY_STEP_CELLS * grid.resolution
-    # States OMPL checks are <= a motion step apart along the motion, and the returned path
-    # of a curved space is made of chords of its arcs: with this slack (half a step plus the
-    # chords' sagitta) every point of the returned path is >= required from blocked cells.
-    motion_step = MOTION_STEP_CELLS * grid.resolution
-    sagitta = grid.resolution**2 / (8 * turning_radius) if kind.curved else 0.0
-    slack = motion_step / 2 + sagitta
     blocked = blocked_cells(grid, allow_unknown)
-    cell_clear = cell_clearance(blocked, grid.resolution)
-    valid = cell_clear >= required + slack
+    if clearance is None:
+        cell_clear = cell_clearance(blocked, grid.resolution)
+    elif np.shape(clearance) == grid.shape:
+        cell_clear = np.asarray(clearance)
+    else:
+        raise FleetslamError(
+            f"clearance must be one value per map cell {grid.shape}, got {np.shape(clearance)}"
+        )
+    limit = _valid_clearance(grid.resolution, radius, margin, kind, turning_radius)
+    valid = cell_clear >= limit
     for name, pose in (("start", start), ("goal", goal)):
-        _check_endpoint(grid, cell_clear, required + slack, pose, name, allow_unknown)
+        _check_endpoint(grid, cell_clear, limit, pose, name, allow_unknown)
     _check_connected(grid, valid, start, goal, required)
 
     within = f"{time_limit:g} s" if iterations is None else f"{iterations} iterations"
@@ -168,6 +174,39 @@ def plan_path(
         seconds=time.perf_counter() - t0,
         path=path if kind.has_yaw else path[:, :2],
     )
+
+
+def valid_cells(
+    grid: OccupancyMap,
+    radius: float = 0.25,
+    margin: float = 0.05,
+    space: str = "r2",
+    allow_unknown: bool = False,
+    turning_radius: float = QCAR_TURNING_RADIUS_M,
+    clearance: np.ndarray | None = None,
+) -> np.ndarray:
+    """(H, W) bool over ``grid``'s cells (rows and columns of its map frame): where
+    ``plan_path`` with the same arguments lets the centre of a disk robot of ``radius`` metres
+    be, kept ``margin`` metres further from blocked cells (occupied, and unknown unless
+    ``allow_unknown``). A cell is valid when all of it is at least radius + margin + a slack
+    from every blocked cell: half OMPL's motion step, plus in the car spaces the sagitta of a
+    chord one cell long on an arc of ``turning_radius`` metres. ``clearance``: the grid's
+    ``cell_clearance`` (metres) from those blocked cells, when the caller has it (None:
+    computed here). Pure: reads its arguments only."""
+    if clearance is None:
+        clearance = cell_clearance(blocked_cells(grid, allow_unknown), grid.resolution)
+    kind = SPACES.lookup(space)
+    return clearance >= _valid_clearance(grid.resolution, radius, margin, kind, turning_radius)
+
+
+def _valid_clearance(resolution, radius, margin, kind: SpaceKind, turning_radius) -> float:
+    """Metres every point of a valid cell keeps from blocked cells: radius + margin + slack.
+    States OMPL checks are <= a motion step apart along the motion, and the returned path of a
+    curved space is made of chords of its arcs: with this slack (half a step plus the chords'
+    sagitta) every point of the returned path is >= radius + margin from blocked cells."""
+    motion_step = MOTION_STEP_CELLS * resolution
+    sagitta = resolution**2 / (8 * turning_radius) if kind.curved else 0.0
+    return radius + margin + (motion_step / 2 + sagitta)
 
 
 def polyline_length(points: np.ndarray) -> float:

@@ -107,12 +107,14 @@ def repulsion(points, gain: float, radius: float, fixed=None) -> np.ndarray:
 class FreeSpace:
     """Where a car can stand on ``grid``: known free cells at least ``clearance`` m from every
     cell that is not confidently free (walls and unknown), grouped in 8-connected regions.
-    Points are (x, y) in the map frame (metres); answers are cell centres."""
+    Points are (x, y) in the map frame (metres); answers are cell centres. ``clearance_m``:
+    the (H, W) ``cell_clearance`` of every cell (metres), which ``plan_path`` on the same grid
+    can take."""
 
     def __init__(self, grid: OccupancyMap, clearance: float):
         self.grid = grid
-        clear = cell_clearance(blocked_cells(grid), grid.resolution)
-        self.valid = clear >= clearance
+        self.clearance_m = cell_clearance(blocked_cells(grid), grid.resolution)
+        self.valid = self.clearance_m >= clearance
         self.count, self.labels = cv2.connectedComponents(self.valid.astype(np.uint8), 8)
         self._nearest: dict[int, np.ndarray] = {}  # region (0: any) -> (2, H, W) indices
 

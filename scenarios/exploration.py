@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleetslam.merge.result import Similarity2D
+from fleetslam.planning.clearance import blocked_cells, cell_clearance
 from fleetslam.planning.following import waypoints
 from fleetslam.planning.frontiers import (
     assign_frontiers,
@@ -37,11 +38,10 @@ from fleetslam.planning.frontiers import (
     frontier_mask,
     fuse_coarse,
     nearest_cell,
-    passable,
     travel_distances,
     with_obstacles,
 )
-from fleetslam.planning.plan import MOTION_STEP_CELLS, plan_path
+from fleetslam.planning.plan import plan_path, valid_cells
 from fleetslam.scenarios.robot import RobotRun
 from fleetslam.scenarios.schema import Scenario
 from fleetslam.sim.drivers import PurePursuit
@@ -77,7 +77,7 @@ BETA = 0.3  # m^2 of expected new area a metre of travel is worth less
 GAIN_RADIUS = 2.0  # m: half-side of the square whose unknown area is a frontier's gain
 REACH = 1.5  # m: a frontier's goal is at most this far from it through free space
 MIN_FRONTIER_CELLS = 3  # smaller frontiers (0.3 m) are noise at the edge of a wall
-SNAP = 0.6  # m: a car too near a wall or another car starts from a passable cell this near
+SNAP = 0.6  # m: a car too near a wall or another car starts from a valid cell this near
 # OMPL iterations per attempt (a few hundredths of a second here): counted, not timed, so that
 # a busy CPU does not change the run
 PLAN_ITERATIONS = 20_000
@@ -422,25 +422,23 @@ class ExplorationStage:
         needy = [car for car in frame.cars if self.needs_goal(car, frame, grid, frontier, t, rec)]
         if not needy:
             return
-        required = CAR_RADIUS + MARGIN + MOTION_STEP_CELLS * grid.resolution / 2
-        frontiers = [
-            f
-            for f in find_frontiers(
-                grid, passable(grid, required), MIN_FRONTIER_CELLS, REACH, GAIN_RADIUS, frontier
-            )  # fmt: skip
-            if not self.blacklisted(np.array(f.goal), frame)
-        ]
+        standable = valid_cells(grid, CAR_RADIUS, MARGIN)  # where plan_path lets a car be
+        found = find_frontiers(grid, standable, MIN_FRONTIER_CELLS, REACH, GAIN_RADIUS, frontier)
+        frontiers = [f for f in found if not self.blacklisted(np.array(f.goal), frame)]
         goals = np.array([f.goal for f in frontiers], float).reshape(-1, 2)
         cells = grid.cell_to_world(*np.nonzero(frontier)).reshape(-1, 2)
         rec.exploration(frame.key, cells, goals, frame.world)
         busy = [car for car in frame.cars if car not in needy and car.explorer.mission]
         taken = [car.to_frame.apply(car.explorer.mission.goal[None])[0] for car in busy]
-        # each needy car plans on the map with the other cars blocked
-        grids, starts, costs = [], [], np.full((len(needy), len(frontiers)), np.inf)
+        # each needy car plans on the map with the other cars blocked (its clearance computed
+        # once, for its frontier costs and every planning attempt)
+        grids, clears, starts = [], [], []
+        costs = np.full((len(needy), len(frontiers)), np.inf)
         for i, car in enumerate(needy):
             others = [c.pose[:2] for c in frame.cars if c is not car]
             own = with_obstacles(grid, others, OTHER_CAR_RADIUS)
-            walkable = passable(own, required)
+            clear = cell_clearance(blocked_cells(own), own.resolution)
+            walkable = valid_cells(own, CAR_RADIUS, MARGIN, clearance=clear)
             cell = tuple(int(v[0]) for v in own.world_to_cell(car.pose[None, :2]))
             start = (
                 nearest_cell(walkable, cell, round(SNAP / grid.resolution))
@@ -448,6 +446,7 @@ class ExplorationStage:
                 else None
             )
             grids.append(own)
+            clears.append(clear)
             starts.append(start)
             if start is None or not frontiers:
                 continue
@@ -463,7 +462,7 @@ class ExplorationStage:
                 break
             i, f = waiting[pairs[0][0]], pairs[0][1]
             tries += 1
-            path = self.plan(grids[i], needy[i], starts[i], frontiers[f].goal)
+            path = self.plan(grids[i], clears[i], needy[i], starts[i], frontiers[f].goal)
             if path is None:
                 costs[i, f] = np.inf  # the next best frontier
                 continue
@@ -533,9 +532,12 @@ class ExplorationStage:
                     return True
         return False
 
-    def plan(self, grid: OccupancyMap, car: CarView, start, goal) -> np.ndarray | None:
-        """An OMPL path (N, 2) in the frame from the car (or the passable cell ``start``
-        (row, col) nearest it) to ``goal`` through known free space, or None. First a forward
+    def plan(
+        self, grid: OccupancyMap, clear: np.ndarray, car: CarView, start, goal
+    ) -> np.ndarray | None:
+        """An OMPL path (N, 2) in the frame from the car (or the valid cell ``start``
+        (row, col) nearest it) to ``goal`` through known free space, or None. ``clear``: the
+        grid's ``cell_clearance`` from the cells not known free (metres). First a forward
         (Dubins) path from the car's heading, which pure pursuit follows without swinging its
         nose into a wall when the goal lies behind it, then a straight-line (R^2) one, which
         pure pursuit meets with a K-turn or a full-lock turn; both with COMFORT_MARGIN (a path
@@ -553,7 +555,7 @@ class ExplorationStage:
             try:
                 result = plan_path(grid, origin, tuple(goal), planner=planner, space=space,
                                    radius=CAR_RADIUS, margin=margin, iterations=PLAN_ITERATIONS,
-                                   seed=seed)  # fmt: skip
+                                   seed=seed, clearance=clear)  # fmt: skip
             except FleetslamError:
                 continue
             return result.path[:, :2]

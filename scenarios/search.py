@@ -360,6 +360,7 @@ class SearchStage:
                 self.map.grid, tuple(start), tuple(goal), planner="rrtconnect", space="r2",
                 radius=PLAN_RADIUS, margin=PLAN_MARGIN, iterations=PLAN_ITERATIONS,
                 seed=(self.seed * 7919 + self.plans) % (2**31 - 2),
+                clearance=self.free.clearance_m,
             )  # fmt: skip
         except FleetslamError:
             return None

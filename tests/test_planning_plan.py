@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from fleetslam.planning import drive_segments, inflated_obstacles, plan_path
+from fleetslam.planning import drive_segments, inflated_obstacles, plan_path, valid_cells
 from fleetslam.planning.clearance import cell_clearance, min_clearance, point_clearance
 from fleetslam.planning.planners import PLANNERS, register_planner
 from fleetslam.planning.spaces import SPACES, register_space, turning_radius
@@ -293,3 +293,20 @@ def test_plans_on_a_real_map(data_dir):
     centres = grid.cell_to_world(*np.nonzero(grid.occupied))
     d, _ = cKDTree(centres).query(dense(r.path, grid.resolution / 4))
     assert (d - grid.resolution / np.sqrt(2)).min() >= 0.25
+
+
+def test_valid_cells_are_where_plan_path_lets_the_centre_be():
+    grid = room_map()
+    clear = cell_clearance(~grid.free, grid.resolution)
+    r2 = valid_cells(grid, 0.25, 0.05)
+    assert np.array_equal(r2, clear >= 0.25 + 0.05 + 0.5 * RES / 2)  # half a motion step
+    assert np.array_equal(valid_cells(grid, 0.25, 0.05, clearance=clear), r2)
+    assert not (r2 & ~grid.free).any()
+    dubins = valid_cells(grid, 0.25, 0.05, "dubins", turning_radius=0.01)
+    assert (dubins <= r2).all() and dubins.sum() < r2.sum()  # and the chords' sagitta
+    # a precomputed clearance plans the same path
+    kw = {"planner": "rrtconnect", "seed": 3, "iterations": 5000}
+    given = plan_path(grid, at(grid, *START), at(grid, *GOAL), clearance=clear, **kw)
+    assert np.array_equal(given.path, plan_path(grid, at(grid, *START), at(grid, *GOAL), **kw).path)
+    with pytest.raises(FleetslamError, match="one value per map cell"):
+        plan_path(grid, at(grid, *START), at(grid, *GOAL), clearance=clear[1:], **kw)
