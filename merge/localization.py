@@ -82,7 +82,6 @@ class GlobalMatch:
     score: float
     alternative_score: float
     reason: str | None = None
-    alternative: np.ndarray | None = None  # the best distinct alternative's pose
 
     @property
     def ambiguity(self) -> float:
@@ -181,7 +180,6 @@ class MapLocalizer:
         rival = max(rivals, key=lambda m: m.score, default=None)
         alternative = rival.score if rival is not None else 0.0
         result = GlobalMatch(best.pose, best.score, alternative)
-        result.alternative = rival.pose if rival is not None else None
         if best.score < p.accept_score:
             result.reason = f"match score {best.score:.2f} below {p.accept_score:.2f}"
         elif result.ambiguity > p.max_ambiguity:
@@ -225,7 +223,9 @@ class MapLocalizer:
 @dataclass
 class TrackState:
     """One robot as the service sees it: ``pose`` (global frame) at the odometry pose
-    ``odometry`` (its odometry frame) of the latest scan, or None while not localized."""
+    ``odometry`` (its odometry frame) of the latest scan, or None while not localized;
+    ``relocalizations``: global searches that placed it; ``last_score``: the score of its
+    latest scan match (tracking, or the global search that placed it; NaN before any)."""
 
     pose: np.ndarray | None = None
     odometry: np.ndarray | None = None

@@ -187,7 +187,7 @@ class ParticleSwarm:
         self._window: list[list[tuple[np.ndarray, float]]] = [[] for _ in range(n)]
         self._bests: list[float] = []  # the global best at each step of a particle
         self._restart = np.zeros(n, bool)  # a fresh velocity at the robot's next step
-        self.restarts = 0
+        self.restarts = 0  # times the velocities were re-drawn (metrics.json)
 
     def observe(self, i: int, position, value: float) -> None:
         """Robot ``i`` read ``value`` at ``position`` (x, y, m): the mean of its last

@@ -397,6 +397,8 @@ class SearchStage:
             "iterations": self.iterations,
             "distance_m": float(sum(distance.values())) if on is not None else 0.0,
             "best_signal_dbm": float(self.search.best.value),
+            # pso: times the swarm re-drew its velocities (no progress); random has none
+            "restarts": self.search.restarts if self.spec.algorithm == "pso" else None,
             "localization_error_m": {n: median(s.errors) for n, s in self.searchers.items()},
             "searchers": {
                 n: self.searcher_metrics(s, distance[n]) for n, s in self.searchers.items()
@@ -413,6 +415,8 @@ class SearchStage:
             "relocalization_ambiguity": last.ambiguity if last is not None else None,
             "relocalization_failure": last.reason if last is not None else None,
             "lost": state.lost if state is not None else 0,
+            "relocalizations": state.relocalizations if state is not None else 0,
+            "last_score": state.last_score if state is not None else None,
             "localized_scans": len(s.errors),
             "localization_error_max_m": max(s.errors) if s.errors else None,
             "goals": s.goals,

@@ -1,6 +1,7 @@
 """Target search (issue 15): the signal, the improved PSO, the central localization service,
 and office_search end to end."""
 
+import json
 import subprocess
 import sys
 
@@ -187,12 +188,19 @@ def test_pso_finds_the_target_in_office_search(seed, fleetslam_run):
     assert m["found"] and m["found_by"] in ("s2", "s3", "s6"), m
     assert 0 < m["time_s"] < 120 and m["iterations"] >= 1 and m["distance_m"] > 0
     assert result.metrics["sim_seconds"] < 220  # the run stopped once the target was found
+    assert isinstance(m["restarts"], int) and m["restarts"] >= 0
     for name in ("s2", "s3", "s6"):
         assert m["localization_error_m"][name] < 0.15
+        s = m["searchers"][name]
+        assert s["relocalizations"] >= 1 and s["relocalizations"] >= s["lost"]
+        assert 0.0 < s["last_score"] <= 1.0
     # the blind searcher says it is not localized and was never moved
     blind = m["searchers"]["blind"]
     assert not blind["localized"] and m["localization_error_m"]["blind"] is None
     assert blind["distance_m"] < 0.01 and blind["goals"] == 0
+    assert blind["relocalizations"] == 0
+    written = json.loads((result.out_dir / "metrics.json").read_text())["search"]
+    assert written["searchers"]["blind"]["last_score"] is None  # never matched a scan
     assert "returns" in blind["relocalization_failure"]
 
 
