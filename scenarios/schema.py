@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import replace
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import yaml
 from pydantic import (
@@ -170,9 +170,26 @@ class FaultSpec(Strict):
     kidnap: KidnapSpec | None = None
 
 
-class RobotSpec(Strict):
+class Placed(Strict):
+    """What a robot and a searcher are first given: a ``name`` (part of file names) and a
+    ``start`` pose (x, y in metres, yaw in radians, world frame). Their other shared fields
+    (speed, lidar, car) stay in each model, where they sit in the order of its keys (inherited
+    fields would come first, and the order shows in the resolved scenario.yaml and in errors)."""
+
+    name_is: ClassVar[str] = "name"  # what the name-error message calls the name
+
     name: str
     start: tuple[float, float, float]
+
+    @field_validator("name")
+    @classmethod
+    def plain_name(cls, v):
+        return file_name(v, cls.name_is)
+
+
+class RobotSpec(Placed):
+    name_is: ClassVar[str] = "robot name"
+
     # waypoints (world frame, m), or "explore": frontier exploration (scenarios/exploration.py)
     route: list[tuple[float, float]] | Literal["explore"] | None = Field(
         None, min_length=1, max_length=MAX_POINTS
@@ -187,11 +204,6 @@ class RobotSpec(Strict):
     car: CarSpec = CarSpec()
     join_at: Seconds = 0.0  # s: parked and silent until then (a late joiner)
     faults: FaultSpec = FaultSpec()
-
-    @field_validator("name")
-    @classmethod
-    def plain_name(cls, v):
-        return file_name(v, "robot name")
 
     @field_validator("route", mode="before")
     @classmethod
@@ -332,20 +344,15 @@ class ExploreSpec(Strict):
     until_coverage: float | None = Field(None, gt=0, le=1)
 
 
-class SearcherSpec(Strict):
+class SearcherSpec(Placed):
     """A searcher of the target search: a QCar with its own lidar and no SLAM; the central
     localization service places it on the global map (merge.localization)."""
 
-    name: str
-    start: tuple[float, float, float]
+    name_is: ClassVar[str] = "searcher name"
+
     speed: Speed = 0.8
     lidar: LidarSpec = LidarSpec()
     car: CarSpec = CarSpec()
-
-    @field_validator("name")
-    @classmethod
-    def plain_name(cls, v):
-        return file_name(v, "searcher name")
 
 
 class SearchSpec(Strict):
