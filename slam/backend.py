@@ -101,7 +101,8 @@ class DetectionSettings:
     # one drift, not two: a window of 2 drifts (issue 13 to session 9) found the aisle next to
     # the true one in warehouse_6qcars (qcar3, r = 10: a closure 3 m off at a 1.6 m drift, ATE
     # 2.4 m on 5 of 6 seeds, 0.08-0.14 m with 1); Intel 910, the Intel and fr079 bags and the
-    # simulated drives were level or better with 1 (README, "SLAM back end")
+    # simulated drives (seeds 0, 1) level or better with 1 (benchmarks/slam.py). A robot drifting
+    # faster than ``drift_rate`` needs its own rate: the window is one drift wide
     window_drifts: float = 1.0
     max_search_xy: float = 5.0
     min_score: float = 0.55

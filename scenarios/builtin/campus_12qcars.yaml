@@ -1,9 +1,12 @@
 # Twelve QCars with different grid resolution r and scan rate T map a campus (60 m x 40 m,
 # three buildings joined by corridors, see sim/floorplans.py campus): each drives a stretch of
 # the corridors the others drive too (overlap for merging), then tours rooms of its own and
-# parks there. Cars keep to the right-hand lane: y = 10.7 eastbound and y = 11.8 westbound in
-# the corridor of buildings A and B, y = 30.9 / 31.8 in building C, x = 50.9 northbound and
-# x = 49.6 southbound in the cross corridor of building B, x = 11.3 / 10.2 in link AC.
+# parks there; qcar9 drives a stretch and a junction only (when it toured room C2, which no
+# other car maps, its map shared nothing but a corridor, which fits many places, and it was
+# never merged: seeds 23, 1 and 2). Cars keep to the right-hand lane: y = 10.7 eastbound and
+# y = 11.8 westbound in the corridor of buildings A and B, y = 30.9 / 31.8 in building C,
+# x = 50.9 northbound and x = 49.6 southbound in the cross corridor of building B,
+# x = 11.3 / 10.2 in link AC.
 name: campus_12qcars
 seed: 23
 duration: 110
@@ -50,9 +53,9 @@ robots:
     route: [[12.0, 11.8], [12.0, 13.4], [11.3, 15.5], [11.3, 30.4], [12.5, 31.6], [12.5, 33.8],
             [10.5, 34.2], [6.5, 34.0], [6.5, 38.8], [1.0, 38.8], [1.0, 34.2], [2.5, 34.2]]
     slam: {r: 16, T: 2.5}
-  - name: qcar9                      # C corridor west, round the table in room C2
+  - name: qcar9                      # C corridor west to link AC, parks in the link
     start: [40.0, 31.8, 3.14159]
-    route: [[21.0, 31.8], [21.0, 33.6], [24.6, 34.0], [24.8, 38.8], [18.2, 38.8], [17.2, 34.5]]
+    route: [[10.2, 31.8], [10.2, 26.0]]
     slam: {r: 10, T: 2.5}
   - name: qcar10                     # up the cross corridor and link BC, rooms C4, C3
     start: [50.9, 14.5, 1.5708]

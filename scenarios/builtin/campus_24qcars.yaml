@@ -1,7 +1,7 @@
 # Twenty-four QCars with different grid resolution r and scan rate T map the campus (60 m x
 # 40 m, three buildings joined by corridors, see sim/floorplans.py campus): the pipeline
 # benchmark's heaviest case. qcar1..qcar12 drive campus_12qcars' routes; the others but qcar21
-# (in room C2 before qcar9 gets there) each follow one of them a few metres behind (or ahead)
+# (round the table in room C2) each follow one of them a few metres behind (or ahead)
 # in the same lane and park elsewhere.
 # Cars keep to the right-hand lane: y = 10.7 eastbound and y = 11.8 westbound in
 # the corridor of buildings A and B, y = 30.9 / 31.8 in building C, x = 50.9 northbound and
@@ -52,9 +52,9 @@ robots:
     route: [[12.0, 11.8], [12.0, 13.4], [11.3, 15.5], [11.3, 30.4], [12.5, 31.6], [12.5, 33.8],
             [10.5, 34.2], [6.5, 34.0], [6.5, 38.8], [1.0, 38.8], [1.0, 34.2], [2.5, 34.2]]
     slam: {r: 16, T: 2.5}
-  - name: qcar9                      # C corridor west, round the table in room C2
+  - name: qcar9                      # C corridor west to link AC, parks in the link
     start: [40.0, 31.8, 3.14159]
-    route: [[21.0, 31.8], [21.0, 33.6], [24.6, 34.0], [24.8, 38.8], [18.2, 38.8], [17.2, 34.5]]
+    route: [[10.2, 31.8], [10.2, 26.0]]
     slam: {r: 10, T: 2.5}
   - name: qcar10                     # up the cross corridor and link BC, rooms C4, C3
     start: [50.9, 14.5, 1.5708]
@@ -88,7 +88,7 @@ robots:
   - {name: qcar20, start: [26.0, 11.8, 3.14159], slam: {r: 20, T: 2.0},   # behind qcar8
      route: [[12.0, 11.8], [12.0, 13.4], [11.3, 15.5], [11.3, 30.4], [12.5, 31.6], [12.5, 33.8],
              [13.8, 35.6]]}
-  - {name: qcar21, start: [26.6, 38.6, 3.14159], slam: {r: 25, T: 1.66},  # in C2 before qcar9
+  - {name: qcar21, start: [26.6, 38.6, 3.14159], slam: {r: 25, T: 1.66},  # round room C2
      route: [[18.2, 38.6], [17.2, 34.5], [19.5, 33.9], [27.0, 33.5]]}
   - {name: qcar22, start: [50.9, 18.0, 1.5708], slam: {r: 12, T: 2.5},    # ahead of qcar10
      route: [[50.9, 29.5], [50.6, 31.8], [43.0, 31.8], [43.0, 34.0], [40.8, 34.0]]}
