@@ -52,10 +52,11 @@ class RematchRule:
       pair calls from 257 to 166 and the merger's CPU by about 30 %, 11 of 12 cars merged
       either way (10 of 11 placements identical, one 0.36 -> 0.50 m off); also skipping the
       non-edges of linked maps that must be matched again cut them to 123 but moved four
-      placements by 0.03-0.15 m, so those are still matched. The price is at 24 cars:
-      campus_24qcars merged 18 of 24 cars in its 110 s with 2 (taken longest unmatched
-      first), 19 with the area order, 22 without a budget (single runs; 0.61x -> 1.19x real
-      time); ``merge: {partners: null}`` in a scenario switches it off.
+      placements by 0.03-0.15 m, so those are still matched (these figures are from before
+      qcar9's route change in session 9). The price is at 24 cars: campus_24qcars (seed 29,
+      110 s, session 9) merged 21 of 24 cars with 2, 23 without a budget, with 599 against
+      990 pair calls, 84 against 131 merger CPU-s, 1.34x against 0.88x real time (single
+      runs, no recording); ``merge: {partners: null}`` in a scenario switches it off.
 
     The defaults, from office_3qcars and warehouse_6qcars: between two merges (10-15 s) a car's
     known cells grow by 0-46 %, and 0-6 % of its walls move by more than a cell (cells
