@@ -290,27 +290,38 @@ def discounted_gains(gains, goals, taken, spread: float) -> np.ndarray:
     return gains
 
 
+def best_pair(gains, costs, goals, beta: float, spread: float, taken=()) -> tuple[int, int] | None:
+    """The (car, frontier) pair of highest utility, or None if no car can reach any frontier:
+    utility is the frontier's gain (``gains`` (F,), m^2) discounted round the goals already
+    ``taken`` (K, 2) (``discounted_gains``; ``goals`` (F, 2) and ``taken`` are (x, y) metres,
+    all in one map frame) minus ``beta`` (m^2 per m) times the car's travel cost (``costs``
+    (C, F) metres, inf where it cannot get there). Ties go to the first pair in row-major
+    order (car, then frontier). One step of the greedy assignment (``assign_frontiers``)."""
+    costs = np.asarray(costs, float).reshape(len(costs), -1)
+    if costs.size == 0:
+        return None
+    utility = discounted_gains(gains, goals, taken, spread)[None, :] - beta * costs
+    utility[~np.isfinite(costs)] = -np.inf
+    car, frontier = np.unravel_index(int(np.argmax(utility)), utility.shape)
+    if not np.isfinite(utility[car, frontier]):
+        return None
+    return int(car), int(frontier)
+
+
 def assign_frontiers(
     gains, costs, goals, beta: float, spread: float, taken=()
 ) -> list[tuple[int, int]]:
     """Greedy coordinated assignment: repeatedly give the (car, frontier) pair of highest
-    utility, discounted gain (m^2, ``discounted_gains`` round the goals taken so far, starting
-    with ``taken`` (K, 2)) minus ``beta`` (m^2 per m) times the car's travel cost (``costs``
-    (C, F) metres, inf where it cannot get there), until every car has one or none is left
-    reachable. Returns (car, frontier) pairs in the order given."""
-    costs = np.asarray(costs, float).reshape(len(costs), -1)
+    utility (``best_pair``), starting with the goals ``taken`` (K, 2) and adding each goal
+    given, until every car has one or none is left reachable. ``costs`` (C, F) metres.
+    Returns (car, frontier) pairs in the order given."""
+    costs = np.array(costs, float).reshape(len(costs), -1)  # a copy: served cars' rows go inf
     goals = np.asarray(goals, float).reshape(-1, 2)
     taken = [p for p in np.asarray(taken, float).reshape(-1, 2)]
-    waiting = np.ones(len(costs), bool)
     out = []
-    while waiting.any() and costs.shape[1]:
-        utility = discounted_gains(gains, goals, taken, spread)[None, :] - beta * costs
-        utility[~waiting] = -np.inf
-        utility[~np.isfinite(costs)] = -np.inf
-        car, frontier = np.unravel_index(int(np.argmax(utility)), utility.shape)
-        if not np.isfinite(utility[car, frontier]):
-            break
-        out.append((int(car), int(frontier)))
-        waiting[car] = False
+    while (pair := best_pair(gains, costs, goals, beta, spread, taken)) is not None:
+        car, frontier = pair
+        out.append(pair)
+        costs[car] = np.inf
         taken.append(goals[frontier])
     return out

@@ -29,11 +29,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fleetslam.merge.evaluation import transform_error
 from fleetslam.merge.result import Similarity2D
 from fleetslam.planning.clearance import blocked_cells, cell_clearance
 from fleetslam.planning.following import waypoints
 from fleetslam.planning.frontiers import (
-    assign_frontiers,
+    best_pair,
     find_frontiers,
     frontier_mask,
     fuse_coarse,
@@ -180,12 +181,10 @@ class DecisionFrame:
 
 def agree(a: Similarity2D, b: Similarity2D) -> bool:
     """Whether two placements of a map agree: their translations within PLACEMENT_AGREE_M
-    metres and their rotations within PLACEMENT_AGREE_DEG degrees."""
-    turn = abs(float(se2.wrap_angle(a.theta - b.theta)))
-    return (
-        np.hypot(a.x - b.x, a.y - b.y) <= PLACEMENT_AGREE_M
-        and np.degrees(turn) <= PLACEMENT_AGREE_DEG
-    )
+    metres (the translation parameters: the maps' origins) and their rotations within
+    PLACEMENT_AGREE_DEG degrees."""
+    error = transform_error(a, b)
+    return error.parameter_m <= PLACEMENT_AGREE_M and error.rotation_deg <= PLACEMENT_AGREE_DEG
 
 
 def path_ahead(path: np.ndarray, position: np.ndarray, distance: float) -> np.ndarray:
@@ -457,10 +456,10 @@ class ExplorationStage:
         tries = 0
         waiting = list(range(len(needy)))
         while waiting and tries < PLAN_TRIES * len(needy):
-            pairs = assign_frontiers(gains, costs[waiting], goals, BETA, spread, taken)
-            if not pairs:
+            pair = best_pair(gains, costs[waiting], goals, BETA, spread, taken)
+            if pair is None:
                 break
-            i, f = waiting[pairs[0][0]], pairs[0][1]
+            i, f = waiting[pair[0]], pair[1]
             tries += 1
             path = self.plan(grids[i], clears[i], needy[i], starts[i], frontiers[f].goal)
             if path is None:

@@ -11,6 +11,7 @@ import yaml
 from fleetslam.merge.result import Similarity2D
 from fleetslam.planning.frontiers import (
     assign_frontiers,
+    best_pair,
     discounted_gains,
     find_frontiers,
     frontier_mask,
@@ -122,6 +123,21 @@ def test_two_cars_get_two_different_frontiers():
 def test_unreachable_frontiers_are_not_assigned():
     costs = np.array([[np.inf, np.inf]])
     assert assign_frontiers([5.0, 5.0], costs, [[0, 0], [1, 1]], 0.3, 12.0) == []
+    assert best_pair([5.0, 5.0], costs, [[0, 0], [1, 1]], 0.3, 12.0) is None
+    assert best_pair([], np.zeros((2, 0)), [], 0.3, 12.0) is None  # no frontier
+
+
+def test_best_pair_is_the_first_greedy_step():
+    """Car 1 is nearer the smaller frontier, car 0 far from both: the bigger gain minus the
+    cheaper path wins; a goal taken at frontier 1 sends it to frontier 0."""
+    gains, goals = [4.0, 6.0], [[0.0, 0.0], [5.0, 0.0]]
+    costs = np.array([[9.0, 9.0], [1.0, 2.0]])
+    assert best_pair(gains, costs, goals, 0.3, 3.0) == (1, 1)
+    assert best_pair(gains, costs, goals, 0.3, 3.0, taken=[goals[1]]) == (1, 0)
+    assert (
+        best_pair(gains, costs, goals, 0.3, 3.0)
+        == assign_frontiers(gains, costs, goals, 0.3, 3.0)[0]
+    )
 
 
 def test_fused_map_keeps_a_thin_turned_wall_closed():
