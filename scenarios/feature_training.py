@@ -23,7 +23,7 @@ import numpy as np
 from fleetslam.merge.superpoint_training import Schedule, Source, TrainingResult, train
 from fleetslam.scenarios.experiments.map_pairs import route_points
 from fleetslam.sim.floorplans import FLOORPLANS, ROUTES, floorplan_walls
-from fleetslam.sim.occupancy import free_space_mask, rasterize
+from fleetslam.sim.occupancy import free_space_from_seeds, rasterize
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.inputs import number
 
@@ -41,14 +41,8 @@ def floorplan_matrix(name: str, pixel_size: float) -> np.ndarray:
     from its route, the rest (outside, closed rooms) unknown."""
     walls = floorplan_walls(name)
     occ, origin = rasterize(walls, pixel_size)
-    free = np.zeros_like(occ)
     seeds = route_points(name) if name in ROUTES else np.zeros((0, 2))
-    h = occ.shape[0]
-    for x, y in seeds:
-        c = int(np.floor((x - origin[0]) / pixel_size))
-        r = h - 1 - int(np.floor((y - origin[1]) / pixel_size))
-        if 0 <= r < h and 0 <= c < occ.shape[1] and not occ[r, c] and not free[r, c]:
-            free |= free_space_mask(occ, pixel_size, origin, (float(x), float(y)))
+    free = free_space_from_seeds(occ, pixel_size, origin, seeds)
     m = np.full(occ.shape, -1, np.int8)
     m[free] = 0
     m[occ] = 1

@@ -167,3 +167,21 @@ def free_space_mask(
         raise ValueError(f"seed point {seed_xy} is outside the grid or on an occupied cell")
     labels, _ = ndimage.label(~occ)
     return labels == labels[r, c]
+
+
+def free_space_from_seeds(
+    occupied: np.ndarray, resolution: float, origin: tuple[float, float], seeds
+) -> np.ndarray:
+    """Cells reachable from any of the points ``seeds`` (N, 2; x, y metres, the grid's frame)
+    without crossing an occupied cell: the union of ``free_space_mask`` from each, seeds
+    outside the grid or on an occupied cell skipped (a route may leave a window). Same grid
+    conventions as ``rasterize``; returns bool (H, W), all False without a usable seed."""
+    occ = np.asarray(occupied, bool)
+    free = np.zeros_like(occ)
+    h, w = occ.shape
+    for x, y in np.asarray(seeds, float).reshape(-1, 2):
+        c = int(np.floor((x - origin[0]) / resolution))
+        r = h - 1 - int(np.floor((y - origin[1]) / resolution))
+        if 0 <= r < h and 0 <= c < w and not occ[r, c] and not free[r, c]:
+            free |= free_space_mask(occ, resolution, origin, (float(x), float(y)))
+    return free

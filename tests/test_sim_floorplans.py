@@ -10,7 +10,12 @@ from fleetslam.sim.floorplans import (
     floorplan_walls,
     route_clearance,
 )
-from fleetslam.sim.occupancy import free_space_mask, rasterize, walls_from_occupancy
+from fleetslam.sim.occupancy import (
+    free_space_from_seeds,
+    free_space_mask,
+    rasterize,
+    walls_from_occupancy,
+)
 from tests.conftest import data_file
 
 
@@ -209,6 +214,21 @@ def test_free_space_mask_stays_inside():
         return h - 1 - int((y - origin[1]) / 0.1), int((x - origin[0]) / 0.1)
 
     assert free[cell(19.0, 8.0)] and not free[cell(10.0, 7.0)] and not free[cell(-0.5, -0.5)]
+
+
+def test_free_space_from_seeds_is_the_union_of_the_usable_seeds():
+    """Two rooms split by a wall: a seed in each fills both; a seed on the wall or off the
+    grid adds nothing; no seed, nothing."""
+    occ = np.zeros((10, 20), bool)
+    occ[:, 10] = True  # the wall, x in [1.0, 1.1) m at 0.1 m cells
+    origin = (0.0, 0.0)
+    west = free_space_mask(occ, 0.1, origin, (0.5, 0.5))
+    east = free_space_mask(occ, 0.1, origin, (1.5, 0.5))
+    both = free_space_from_seeds(occ, 0.1, origin, [[0.5, 0.5], [0.2, 0.7], [1.5, 0.5]])
+    assert (both == (west | east)).all() and not both[:, 10].any()
+    only_west = free_space_from_seeds(occ, 0.1, origin, [[0.5, 0.5], [1.05, 0.5], [5.0, 0.5]])
+    assert (only_west == west).all()
+    assert not free_space_from_seeds(occ, 0.1, origin, np.zeros((0, 2))).any()
 
 
 def test_real_map_server_map_becomes_walls_the_lidar_sees():

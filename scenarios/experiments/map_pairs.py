@@ -19,7 +19,7 @@ import numpy as np
 
 from fleetslam.merge.result import Similarity2D
 from fleetslam.sim.floorplans import ROUTES, floorplan_walls
-from fleetslam.sim.occupancy import free_space_mask, rasterize, walls_bounds
+from fleetslam.sim.occupancy import free_space_from_seeds, rasterize, walls_bounds
 from fleetslam.slam import se2
 from fleetslam.slam.occupancy_map import OccupancyMap
 
@@ -47,13 +47,8 @@ def window_map(walls: np.ndarray, pose, size, resolution: float, seeds: np.ndarr
     free, the rest unknown. Origin (0, 0, 0) = the window's lower-left corner."""
     local = se2.transform_points(se2.inverse(np.asarray(pose, float)), walls.reshape(-1, 2))
     occ, origin = rasterize(local.reshape(-1, 4), resolution, bounds=(0.0, size[0], 0.0, size[1]))
-    free = np.zeros_like(occ)
-    h, w = occ.shape
-    for p in se2.transform_points(se2.inverse(np.asarray(pose, float)), seeds):
-        c = int(np.floor(p[0] / resolution))
-        r = h - 1 - int(np.floor(p[1] / resolution))
-        if 0 <= r < h and 0 <= c < w and not occ[r, c] and not free[r, c]:
-            free |= free_space_mask(occ, resolution, origin, (float(p[0]), float(p[1])))
+    local_seeds = se2.transform_points(se2.inverse(np.asarray(pose, float)), seeds)
+    free = free_space_from_seeds(occ, resolution, origin, local_seeds)
     prob = np.full(occ.shape, np.nan, np.float32)
     prob[free] = 0.0
     prob[occ] = 1.0
