@@ -344,6 +344,12 @@ class ExploreSpec(Strict):
     until_coverage: float | None = Field(None, gt=0, le=1)
 
 
+def repeated(names) -> list[str]:
+    """The names that occur more than once, sorted."""
+    names = list(names)
+    return sorted({n for n in names if names.count(n) > 1})
+
+
 class SearcherSpec(Placed):
     """A searcher of the target search: a QCar with its own lidar and no SLAM; the central
     localization service places it on the global map (merge.localization)."""
@@ -379,10 +385,8 @@ class SearchSpec(Strict):
 
     @model_validator(mode="after")
     def unique_names(self):
-        names = [r.name for r in self.robots]
-        dup = {n for n in names if names.count(n) > 1}
-        if dup:
-            raise ValueError(f"search.robots: names must be unique: {sorted(dup)}")
+        if dup := repeated(r.name for r in self.robots):
+            raise ValueError(f"search.robots: names must be unique: {dup}")
         return self
 
 
@@ -406,9 +410,8 @@ class Scenario(Strict):
     @model_validator(mode="after")
     def names_consistent(self):
         names = [r.name for r in self.robots]
-        dup = {n for n in names if names.count(n) > 1}
-        if dup:
-            raise ValueError(f"robot names must be unique: {sorted(dup)}")
+        if dup := repeated(names):
+            raise ValueError(f"robot names must be unique: {dup}")
         if self.plan is not None and self.plan.robot not in names:
             raise ValueError(f"plan.robot '{self.plan.robot}' is not one of the robots {names}")
         explorers = [r.name for r in self.robots if r.explores]
