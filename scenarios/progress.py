@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import time
 from contextlib import contextmanager
+from importlib import import_module
 
 from rich.console import Console
 from rich.progress import (
@@ -25,6 +26,92 @@ console = Console(stderr=True, width=None if sys.stderr.isatty() else 110)
 
 COMPILING = "compiling numba kernels (first run only)..."
 
+# numba kernels every grid-SLAM run compiles in its first seconds (the lidar, the SLAM front end,
+# its scan matcher): while one of them has no fresh entry in numba's on-disk cache, a run is
+# compiling (in this process or in its SLAM workers, which write the same cache)
+FIRST_KERNELS = {
+    "fleetslam.sim.lidar": ("_hit", "_cast_sweep"),
+    "fleetslam.slam.grid": ("_integrate_rays",),
+    "fleetslam.slam.scan_matcher": ("_splat",),
+    "fleetslam.slam.correlative": ("rotated_cells", "branch_and_bound", "refine_bicubic"),
+}
+CHECK_EVERY = 0.5  # s of wall time between two looks at the cache
+SETTLE_WALL = 2.0  # s of wall time ...
+SETTLE_SIM = 1.0  # ... and simulated s without a kernel cached: compiling is over anyway
+PLAIN_EVERY = 0.1  # without a terminal: a progress line every 10 % of the run ...
+PLAIN_WALL = 30.0  # ... or every 30 s of wall time, whichever comes first
+
+
+def uncompiled_kernels() -> list[str]:
+    """The FIRST_KERNELS (module.name) that numba's on-disk cache holds no fresh entry for: they
+    compile on their first call. [] when numba's internals are not as expected (then no
+    compile message is shown rather than a wrong one)."""
+    missing = []
+    try:
+        for module, names in FIRST_KERNELS.items():
+            kernels = import_module(module)
+            for name in names:
+                if not getattr(kernels, name)._cache._cache_file._load_index():
+                    missing.append(f"{module}.{name}")
+    except Exception:  # a numba release that moved its cache: say nothing
+        return []
+    return missing
+
+
+class CompileStatus:
+    """Whether a run is still compiling its numba kernels: from the start while one of
+    FIRST_KERNELS is not cached, until all of them are, or until no kernel got cached for
+    SETTLE_WALL s of wall time and SETTLE_SIM simulated s (a run without the grid SLAM, a cache
+    folder that cannot be written). ``update(t)`` at simulated time t (s) says whether it
+    still is."""
+
+    def __init__(self) -> None:
+        self.pending = uncompiled_kernels()
+        self.compiling = bool(self.pending)
+        self.last_change = (time.monotonic(), 0.0)  # wall s, simulated s
+        self.checked = time.monotonic()
+
+    def update(self, t: float) -> bool:
+        if not self.compiling:
+            return False
+        now = time.monotonic()
+        if now - self.checked >= CHECK_EVERY:
+            self.checked = now
+            left = [k for k in uncompiled_kernels() if k in self.pending]
+            if len(left) < len(self.pending):
+                self.pending, self.last_change = left, (now, t)
+            wall, sim = self.last_change
+            settled = now - wall >= SETTLE_WALL and t - sim >= SETTLE_SIM
+            self.compiling = bool(self.pending) and not settled
+        return self.compiling
+
+
+class PlainLines:
+    """Progress for a stderr that is no terminal (a log file, CI, a pipe), where the rich bar
+    shows nothing until the end: one plain line each time the work passes another PLAIN_EVERY
+    of its total, or PLAIN_WALL s of wall time after the last line, whichever comes first."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        self.start = self.last = time.monotonic()
+        self.marks = 1  # the next line is due at marks * PLAIN_EVERY of the total
+
+    def due(self, done: float, total: float) -> bool:
+        """Whether a line is due at ``done`` of ``total`` (the line at 100 % always is)."""
+        now = time.monotonic()
+        fraction = done / total + 1e-9 if total > 0 else 1.0
+        if fraction < self.marks * PLAIN_EVERY and now - self.last < PLAIN_WALL:
+            return False
+        while self.marks * PLAIN_EVERY <= fraction:
+            self.marks += 1
+        self.last = now
+        return True
+
+    def print(self, text: str) -> None:
+        """``text`` with the wall time since the start, as one line."""
+        elapsed = time.monotonic() - self.start
+        self.console.print(f"{text}, {elapsed:.0f} s elapsed", markup=False, highlight=False)
+
 
 @contextmanager
 def _progress(*columns):
@@ -42,9 +129,11 @@ def _progress(*columns):
 
 @contextmanager
 def progress_bar(name: str, duration: float | None = None):
-    """A rich progress bar over simulated time; yields ``update(t, duration, rtf)``. Until the
-    first update arrives (the first step compiles the numba kernels, about 40 s on a fresh
-    install) the bar says so, with a spinner, instead of sitting at 0.0 s."""
+    """A rich progress bar over simulated time; yields ``update(t, duration, rtf)`` (t and
+    duration simulated s, rtf the real-time factor). While the numba kernels compile (about
+    25 s on a fresh install: CompileStatus) the bar says so, with a spinner. Without a terminal
+    a plain line ``name: sim t/duration s (p %), rtf x real time, w s elapsed`` goes to stderr
+    every 10 % of the run or 30 s (PlainLines)."""
     columns = [
         SpinnerColumn(finished_text=" "),
         TextColumn("[bold]{task.description}"),
@@ -53,17 +142,29 @@ def progress_bar(name: str, duration: float | None = None):
         TextColumn("{task.fields[rtf]:5.1f}x real time"),
         TimeElapsedColumn(),
     ]
+    status = CompileStatus()
+    plain = None if console.is_terminal else PlainLines(console)
     with _progress(*columns) as bar:
-        task = bar.add_task(f"{name}: {COMPILING}", total=duration or 1.0, rtf=0.0)
+        label = f"{name}: {COMPILING}" if status.compiling else name
+        task = bar.add_task(label, total=duration or 1.0, rtf=0.0)
+        if plain is not None and status.compiling:
+            plain.print(f"{name}: {COMPILING}")
         last = [-1.0]
 
         def update(t: float, duration: float, rtf: float) -> None:
             first = last[0] < 0
             if first or t - last[0] >= 0.5 or t >= duration:  # at most every half sim second
                 last[0] = t
-                bar.update(task, description=name, completed=t, total=duration, rtf=rtf)
+                compiling = status.update(t)
+                label = f"{name}: {COMPILING}" if compiling else name
+                bar.update(task, description=label, completed=t, total=duration, rtf=rtf)
+            if plain is not None and plain.due(t, duration):
+                percent = 100 * t / duration if duration > 0 else 100.0
+                plain.print(
+                    f"{name}: sim {t:.1f}/{duration:g} s ({percent:.0f} %), {rtf:.1f}x real time"
+                )
 
-        update.bar, update.task = bar, task  # for tests and callers that add to the display
+        update.bar, update.task, update.status = bar, task, status  # for tests and callers
         yield update
 
 

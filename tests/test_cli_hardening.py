@@ -279,14 +279,22 @@ def test_dataset_reports_its_progress(tmp_path):
     assert (res.out_dir / "maps" / "qcar1_r10_T2.yaml").is_file()
 
 
-def test_progress_bar_says_it_is_compiling_until_the_first_step():
-    from fleetslam.scenarios.progress import progress_bar
+def test_progress_bar_says_it_is_compiling_until_the_kernels_are_cached(monkeypatch):
+    # (issue 25: until the kernels are in numba's cache, not until the first step; more in
+    # tests/test_progress_lines.py)
+    from fleetslam.scenarios import progress
 
-    with progress_bar("demo", 10.0) as update:
+    missing = ["fleetslam.slam.grid._integrate_rays"]
+    monkeypatch.setattr(progress, "uncompiled_kernels", lambda: list(missing))
+    monkeypatch.setattr(progress, "CHECK_EVERY", 0.0)
+    with progress.progress_bar("demo", 10.0) as update:
         task = update.bar.tasks[0]
         assert "compiling numba kernels" in task.description and task.total == 10.0
         update(0.01, 10.0, 1.0)
-        assert task.description == "demo" and task.completed == pytest.approx(0.01)
+        assert "compiling numba kernels" in task.description
+        missing.clear()
+        update(0.6, 10.0, 1.0)
+        assert task.description == "demo" and task.completed == pytest.approx(0.6)
 
 
 def test_a_failing_replay_leaves_only_the_error_on_stderr(capsys, tmp_path):
