@@ -39,6 +39,7 @@ VERIFY_STEP_CELLS = 0.25  # the final path is verified and measured this densely
 MAX_TIME_S = 3600.0  # a planning time limit beyond an hour is a typo, not a request
 MAX_ITERATIONS = 10**8  # planner iterations: hours of search
 MAX_LENGTH_M = 1000.0  # radius, margin, turning radius: larger is no robot on any map
+MAX_COORDINATE = 1e6  # m (and rad for a yaw): a start or goal beyond it is a typo, not a place
 
 
 @dataclass
@@ -250,12 +251,21 @@ def check_planner_space(planner: str, space: str) -> SpaceKind:
 
 
 def _pose(value, name: str) -> tuple[float, ...]:
+    """``value`` as a pose (x, y[, yaw]): finite numbers (not booleans) between
+    -MAX_COORDINATE and MAX_COORDINATE m (rad); FleetslamError naming ``name`` otherwise."""
     try:
+        if any(isinstance(v, bool) for v in value):
+            raise TypeError("a boolean is not a coordinate")
         pose = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise FleetslamError(f"{name} must be numbers X,Y or X,Y,YAW, got {value!r}") from None
     if len(pose) not in (2, 3) or not all(math.isfinite(v) for v in pose):
         raise FleetslamError(f"{name} must be finite X,Y or X,Y,YAW, got {value!r}")
+    if max(abs(v) for v in pose) > MAX_COORDINATE:
+        raise FleetslamError(
+            f"{name} must be X,Y or X,Y,YAW between -{MAX_COORDINATE:.0f} and "
+            f"{MAX_COORDINATE:.0f} m (rad), got {value!r}"
+        )
     return pose
 
 
@@ -420,7 +430,8 @@ def parse_pose(text: str, name: str) -> tuple[float, ...]:
         return _pose(str(text).split(","), f"--{name}")
     except FleetslamError:  # the option's own message: how to type it
         raise FleetslamError(
-            f"--{name} must be X,Y or X,Y,YAW in metres and radians, got {text!r}"
+            f"--{name} must be X,Y or X,Y,YAW in metres and radians, each between "
+            f"-{MAX_COORDINATE:.0f} and {MAX_COORDINATE:.0f}, got {text!r}"
         ) from None
 
 

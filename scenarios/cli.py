@@ -25,6 +25,8 @@ from fleetslam.scenarios.cli_options import (
     MAX_R,
     MAX_SEED,
     MAX_WORKERS,
+    MIN_R,
+    MIN_T,
     SEED_HELP,
     Duration,
     Seed,
@@ -203,8 +205,8 @@ def view(
 
 # --- replay / dataset (slam) ----------------------------------------------------------------
 def _number_list(option: str, lo: float, hi: float, unit: str):
-    """A typer ``parser`` for ``option``: comma-separated finite numbers in (lo, hi]."""
-    one = number(option, lo, hi, lo_open=True, unit=unit)
+    """A typer ``parser`` for ``option``: comma-separated finite numbers in [lo, hi]."""
+    one = number(option, lo, hi, unit=unit)
 
     def parse(text) -> list[float]:
         return [one(v.strip()) for v in str(text).split(",")]
@@ -247,16 +249,16 @@ def replay(
     r: str = typer.Option(
         "20",
         "--r",
-        parser=_number_list("--r", 0, MAX_R, " cells/m"),
-        help=f"Grid resolution, cells per metre (0 < r <= {MAX_R:g}): one for all logs or "
-        "R1,R2,... one per log.",
+        parser=_number_list("--r", MIN_R, MAX_R, " cells/m"),
+        help=f"Grid resolution, cells per metre ({MIN_R:g} <= r <= {MAX_R:g}): one for all logs "
+        "or R1,R2,... one per log.",
     ),
     T: str = typer.Option(
         "2.5",
         "--T",
-        parser=_number_list("--T", 0, 1000, " Hz"),
-        help="Scan rate, scans per second (0 < T <= 1000; high: use all): one for all logs or "
-        "T1,T2,... one per log.",
+        parser=_number_list("--T", MIN_T, 1000, " Hz"),
+        help=f"Scan rate, scans per second ({MIN_T:g} <= T <= 1000; high: use all): one for all "
+        "logs or T1,T2,... one per log.",
     ),
     relations: str = typer.Option(
         None,
@@ -374,10 +376,12 @@ def dataset_heterogeneous(
     scenario: str = typer.Argument(..., help="Scenario file or built-in name."),
     out: Path = typer.Option(..., "--out", help="Output folder."),
     r: str = typer.Option(
-        None, "--r", help=f"Resolutions, cells/m, each 0 < r <= {MAX_R:g} (default 8,10,...,20)."
+        None,
+        "--r",
+        help=f"Resolutions, cells/m, each {MIN_R:g} <= r <= {MAX_R:g} (default 8,10,...,20).",
     ),
     T: str = typer.Option(
-        None, "--T", help="Scan rates, Hz, each 0 < T <= 100 (default 2.5,2,1.66,1.25)."
+        None, "--T", help=f"Scan rates, Hz, each {MIN_T:g} <= T <= 100 (default 2.5,2,1.66,1.25)."
     ),
     duration: float = typer.Option(
         None,
@@ -394,8 +398,8 @@ def dataset_heterogeneous(
     from fleetslam.scenarios.dataset import RS, TS, build_heterogeneous_dataset
     from fleetslam.scenarios.progress import dataset_progress
 
-    rs = numbers(r, "--r", 0, MAX_R) or RS
-    Ts = numbers(T, "--T", 0, 100) or TS
+    rs = numbers(r, "--r", MIN_R, MAX_R, " cells/m") or RS
+    Ts = numbers(T, "--T", MIN_T, 100, " Hz") or TS
     with reported():
         with new_out_dir(out), dataset_progress() as update:
             res = build_heterogeneous_dataset(
@@ -453,8 +457,9 @@ def dataset_split(
     rate: float = typer.Option(
         None,
         "--rate",
-        parser=number("--rate", 0, 1e6, lo_open=True, unit=" Hz"),
-        help="Re-stamp the scans at this rate (for logs whose stamps do not advance).",
+        parser=number("--rate", MIN_T, 1e6, unit=" Hz"),
+        help=f"Re-stamp the scans at this rate, Hz ({MIN_T:g}..1e6; for logs whose stamps do "
+        "not advance).",
     ),
     scan_topic: str = typer.Option("/scan", "--scan-topic", help="A bag's LaserScan topic."),
     odom_topic: str = typer.Option("/odom", "--odom-topic", help="A bag's odometry topic."),

@@ -9,6 +9,8 @@ import typer
 
 from fleetslam.scenarios.schema import MAX_DURATION
 from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.inputs import MIN_R as MIN_R  # the bounds of r and T, re-exported
+from fleetslam.slam.inputs import MIN_T as MIN_T
 from fleetslam.slam.inputs import number as checked_number
 
 MAX_SEED = 2**32 - 1
@@ -49,11 +51,14 @@ def integer(option: str, lo: int, hi: int) -> Callable[[str], int]:
     return parse
 
 
-def numbers(text: str | None, option: str, lo: float, hi: float) -> list[float] | None:
-    """A comma-separated list of finite numbers in (lo, hi], or None."""
+def numbers(
+    text: str | None, option: str, lo: float, hi: float, unit: str = ""
+) -> list[float] | None:
+    """A comma-separated list of finite numbers in [lo, hi] (``unit`` follows the bounds in
+    the message), or None."""
     if text is None:
         return None
-    parse = number(option, lo, hi, lo_open=True)
+    parse = number(option, lo, hi, unit=unit)
     values = [parse(v.strip()) for v in text.split(",") if v.strip()]
     if not values:
         raise typer.BadParameter(

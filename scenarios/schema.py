@@ -7,7 +7,9 @@ one (ir-sim's habit). Units: metres, radians, seconds; r in cells/m and T in Hz 
 from __future__ import annotations
 
 import difflib
+import math
 import re
+import typing
 from collections.abc import Mapping
 from dataclasses import replace
 from importlib import resources
@@ -63,9 +65,53 @@ def as_value_error(check, *args):
         raise ValueError(str(e)) from None
 
 
+def takes_number(annotation) -> bool:
+    """Whether a field of type ``annotation`` holds numbers (int or float, alone or inside a
+    union, tuple, list or Annotated) and never a boolean."""
+
+    def numeric(a) -> bool:
+        return a in (int, float) or any(numeric(b) for b in typing.get_args(a))
+
+    def boolean(a) -> bool:
+        return a is bool or any(boolean(b) for b in typing.get_args(a))
+
+    return numeric(annotation) and not boolean(annotation)
+
+
+def bool_in(value) -> bool | None:
+    """The first boolean in ``value`` (itself, or a member of its lists and tuples), or None."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, list | tuple):
+        return next((b for b in map(bool_in, value) if b is not None), None)
+    return None
+
+
+def non_finite_in(value) -> float | None:
+    """The first NaN or infinite float in ``value`` (itself, or inside its lists, tuples and
+    mappings), or None."""
+    if isinstance(value, float):
+        return None if math.isfinite(value) else value
+    members = value.values() if isinstance(value, Mapping) else value
+    if isinstance(value, Mapping | list | tuple):
+        return next((x for x in map(non_finite_in, members) if x is not None), None)
+    return None
+
+
 class Strict(BaseModel):
     # every float in a scenario is finite: NaN and infinity are refused with the field's name
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def no_bool_as_number(cls, value, info):
+        # pydantic reads true as 1 for an int or float field (and YAML reads yes as true)
+        field = cls.model_fields.get(info.field_name)
+        if field is not None and takes_number(field.annotation):
+            found = bool_in(value)
+            if found is not None:
+                raise ValueError(f"give a number, not {str(found).lower()}")
+        return value
 
 
 class WorldSpec(Strict):
@@ -133,6 +179,7 @@ class SlamSpec(Strict):
         )
 
         method = as_value_error(SLAM_METHODS.lookup, self.method)
+        as_value_error(check_option_values, method.options, self.options, self.method)
         as_value_error(check_options, method, self.method, self.options)
         return self
 
@@ -422,6 +469,16 @@ class Scenario(Strict):
         return self
 
     @model_validator(mode="after")
+    def search_before_the_end(self):
+        after = self.search.after if self.search is not None else None
+        if after is not None and after >= self.duration:
+            raise ValueError(
+                f"search.after ({after:g} s) is not before the end of the run (duration "
+                f"{self.duration:g} s): give a smaller search.after or a longer duration"
+            )
+        return self
+
+    @model_validator(mode="after")
     def searchers_apart(self):
         clash = sorted({r.name for r in self.robots} & {r.name for r in self.search.robots}
                        if self.search else set())  # fmt: skip
@@ -439,6 +496,7 @@ def merge_settings(
     (numbers given as text are read as numbers). Raises FleetslamError."""
     kind = pair_method_kind(method)
     options_of(kind.options, None, given, method)  # unknown names first, with "did you mean"
+    check_option_values(kind.options, given, method)
     pair = None
     if kind.options is not None:
         try:
@@ -450,6 +508,26 @@ def merge_settings(
                 f"{method} method option {where}: {err['msg']} (got {err.get('input')!r:.60})"
             ) from None
     return MergeOptions(method, pair, topology, resolution=resolution)
+
+
+def check_option_values(options: type | None, given: Mapping[str, Any], method: str) -> None:
+    """Refuse in the options ``given`` by name to a method (``options`` its dataclass, None:
+    it has none) a NaN or infinite number anywhere, and a boolean for a field typed as a number
+    (a dataclass would take true as 1). Raises FleetslamError "<method> method option <name>:
+    give a finite number, got nan"."""
+    try:
+        types = typing.get_type_hints(options) if options is not None else {}
+    except Exception:  # a plug-in's options whose annotations do not resolve: no types known
+        types = {}
+    for name, value in given.items():
+        bad = non_finite_in(value)
+        if bad is not None:
+            raise FleetslamError(f"{method} method option {name}: give a finite number, got {bad}")
+        found = bool_in(value) if takes_number(types.get(name)) else None
+        if found is not None:
+            raise FleetslamError(
+                f"{method} method option {name}: give a number, not {str(found).lower()}"
+            )
 
 
 def key_values(items: list[str]) -> dict:
@@ -467,10 +545,14 @@ def key_values(items: list[str]) -> dict:
     return out
 
 
-def check_against_world(scenario: Scenario, bounds: tuple[float, float, float, float]) -> None:
+def check_against_world(
+    scenario: Scenario, bounds: tuple[float, float, float, float], walls=None
+) -> None:
     """Cross-field checks that need the world's extent (xmin, xmax, ymin, ymax), metres: route
     points, plan goals and kidnap targets lie inside it, and no grid (a car's map at its r, the
-    global map, the ground-truth raster) would exceed the size limit. Raises FleetslamError."""
+    global map, the ground-truth raster) would exceed the size limit; with the world's
+    ``walls`` (N, 4) m, the search target lies in free space (``check_target``). Raises
+    FleetslamError."""
     xmin, xmax, ymin, ymax = bounds
 
     def inside(point, what: str) -> None:
@@ -496,9 +578,49 @@ def check_against_world(scenario: Scenario, bounds: tuple[float, float, float, f
         inside(scenario.plan.goal, "plan.goal")
     if scenario.search is not None:
         inside(scenario.search.target, "search.target")
+        if walls is not None:
+            check_target(scenario, walls)
     if scenario.merge is not None and scenario.merge.resolution is not None:
         cells = (max(width, height) + 2 * reach) / scenario.merge.resolution
         check_grid_size(cells, cells, f"merge.resolution = {scenario.merge.resolution:g}")
+
+
+TARGET_CLEARANCE = 0.1  # m: a search target at least this far from every wall
+TARGET_RASTER = 0.05  # m per cell of the ground-truth raster its free space is checked on
+
+
+def check_target(scenario: Scenario, walls) -> None:
+    """The search target of ``scenario`` in free space: at least TARGET_CLEARANCE m from
+    every wall segment (``walls`` (N, 4), metres; not on a wall or its corner) and in the free
+    space reachable from the cars' and searchers' starts on the ground-truth raster (not inside
+    a thick wall, outside the building or in a closed room). Raises FleetslamError."""
+    import numpy as np
+
+    from fleetslam.sim.occupancy import free_space_from_seeds, rasterize
+
+    x, y = scenario.search.target
+    where = f"search.target ({x:g}, {y:g})"
+    walls = np.asarray(walls, float).reshape(-1, 4)
+    a, b = walls[:, :2], walls[:, 2:]
+    ab, ap = b - a, np.array([x, y]) - a
+    length2 = np.maximum((ab**2).sum(1), 1e-18)
+    u = np.clip((ap * ab).sum(1) / length2, 0.0, 1.0)
+    gap = float(np.hypot(*(ap - u[:, None] * ab).T).min()) if len(walls) else np.inf
+    if gap < TARGET_CLEARANCE:
+        raise FleetslamError(
+            f"{where} is {gap:.2f} m from a wall: move it at least {TARGET_CLEARANCE:g} m "
+            "into free space"
+        )
+    occupied, origin = rasterize(walls, TARGET_RASTER)
+    starts = [r.start[:2] for r in [*scenario.robots, *scenario.search.robots]]
+    free = free_space_from_seeds(occupied, TARGET_RASTER, origin, starts)
+    row = occupied.shape[0] - 1 - int((y - origin[1]) // TARGET_RASTER)
+    col = int((x - origin[0]) // TARGET_RASTER)
+    if not (0 <= row < free.shape[0] and 0 <= col < free.shape[1] and free[row, col]):
+        raise FleetslamError(
+            f"{where} is not in the free space the cars can reach from their starts (inside "
+            "a wall, outside the building or in a closed room): move it into a room they reach"
+        )
 
 
 DEFAULT_SCENARIO = "office_3qcars"

@@ -27,7 +27,7 @@ def build_world(scenario: Scenario, base_dir: Path) -> tuple[np.ndarray, Simulat
     needs the world (FleetslamError on the first problem); ``base_dir`` resolves a relative
     map path (the scenario file's folder)."""
     walls = world_walls(scenario, base_dir)
-    check_against_world(scenario, walls_bounds(walls))
+    check_against_world(scenario, walls_bounds(walls), walls)
     return walls, build_simulation(scenario, walls)
 
 

@@ -16,6 +16,10 @@ import yaml
 from fleetslam.slam.errors import FleetslamError
 
 MAX_TEXT_BYTES = 64 * 2**20  # a YAML or relations file larger than this is not one of ours
+# the least grid resolution r and scan rate T an option takes: coarser than 10 m cells is no
+# map, and below a scan every 100 s a log or run yields one scan (the scenario's slam.T bound)
+MIN_R = 0.1  # cells per metre
+MIN_T = 0.01  # Hz
 
 
 def read_text_file(path: str | Path, what: str) -> str:

@@ -42,7 +42,7 @@ import numpy as np
 from fleetslam.slam import se2
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.evaluation import Relations, read_relations
-from fleetslam.slam.inputs import number, read_text_file
+from fleetslam.slam.inputs import MIN_T, number, read_text_file
 from fleetslam.slam.logs import LaserLog, LaserRecord, flaser_angles, read_log
 from fleetslam.slam.output import OutputFolder, prepare_out_dir
 
@@ -297,8 +297,8 @@ def restamped(scans: list[LaserRecord], rate: float) -> list[LaserRecord]:
 
 def check_split_options(parts, overlap, max_scans, until, rate) -> tuple:
     """The options of a split checked: ``parts`` an integer in 1..MAX_PARTS, ``overlap`` >= 0 s,
-    ``max_scans`` a positive integer or None, ``until`` > 0 s or None, ``rate`` > 0 Hz or None;
-    FleetslamError naming the option otherwise."""
+    ``max_scans`` a positive integer or None, ``until`` > 0 s or None, ``rate`` in [MIN_T, 1e6]
+    Hz or None; FleetslamError naming the option otherwise."""
     if isinstance(parts, bool) or not isinstance(parts, (int, np.integer)) or parts < 1:
         raise FleetslamError(f"--parts must be an integer >= 1, got {parts!r}")
     if parts > MAX_PARTS:
@@ -308,7 +308,7 @@ def check_split_options(parts, overlap, max_scans, until, rate) -> tuple:
     if max_scans is not None and not (whole and max_scans >= 1):
         raise FleetslamError(f"--max-scans must be an integer >= 1, got {max_scans!r}")
     until = None if until is None else number(until, "--until", 0, low_open=True, unit=" s")
-    rate = None if rate is None else number(rate, "--rate", 0, 1e6, low_open=True, unit=" Hz")
+    rate = None if rate is None else number(rate, "--rate", MIN_T, 1e6, unit=" Hz")
     return int(parts), overlap, max_scans, until, rate
 
 

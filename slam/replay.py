@@ -10,7 +10,7 @@ import numpy as np
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.evaluation import RelationsScore, ate_rmse, read_relations, relations_error
 from fleetslam.slam.grid_slam import GridSlam, make_grid_slam
-from fleetslam.slam.inputs import number
+from fleetslam.slam.inputs import MIN_R, MIN_T, number
 from fleetslam.slam.logs import LaserLog, read_log
 from fleetslam.slam.map_server import write_map
 from fleetslam.slam.occupancy_map import check_grid_size
@@ -44,10 +44,11 @@ GROW_MARGIN_M = 5.0  # slam.grid.LogOddsGrid pads this much around what a scan r
 
 
 def check_replay_options(r, T, max_range, no_return_range) -> tuple[float, float, float, float]:
-    """The replay's numbers checked (FleetslamError naming the option): r in (0, MAX_R]
-    cells/m, T > 0 Hz, max_range in (0, MAX_RANGE_M] m, no_return_range in [0, max_range] m."""
-    r = number(r, "--r", 0, MAX_R, low_open=True, unit=" cells per metre")
-    T = number(T, "--T", 0, low_open=True, unit=" scans per second")
+    """The replay's numbers checked (FleetslamError naming the option): r in [MIN_R, MAX_R]
+    cells/m, T >= MIN_T Hz, max_range in (0, MAX_RANGE_M] m, no_return_range in [0, max_range]
+    m."""
+    r = number(r, "--r", MIN_R, MAX_R, unit=" cells per metre")
+    T = number(T, "--T", MIN_T, unit=" scans per second")
     max_range = number(max_range, "--max-range", 0, MAX_RANGE_M, low_open=True, unit=" m")
     no_return_range = number(no_return_range, "no_return_range", 0, max_range, unit=" m")
     return r, T, max_range, no_return_range

@@ -1,6 +1,7 @@
 """``fleetslam plan``: JSON output, exit 3 for planning failures, exit 2 for unreadable input."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -84,3 +85,18 @@ def test_plan_outside_and_unreadable_through_the_console_script(map_yaml, tmp_pa
     )  # fmt: skip
     assert unreadable.returncode == 2 and "cannot read its image" in unreadable.stderr
     assert "Traceback" not in unreadable.stderr and not out.exists()
+
+
+@pytest.mark.parametrize("start", ["1e308,0", "0,-2e6", "1,3,1e300"])
+def test_plan_refuses_absurd_coordinates_in_one_line_without_warnings(map_yaml, tmp_path, start):
+    # issue 25: 1e308 used to reach numpy and print four RuntimeWarning lines
+    exe = Path(sys.executable).with_name("fleetslam")
+    out = tmp_path / "p.json"
+    done = subprocess.run(
+        [exe, "plan", map_yaml, "--start", start, "--goal", "1,3", "--out", out, "--time", "0.2"],
+        capture_output=True, text=True, env={**os.environ, "PYTHONWARNINGS": "default"},
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "Warning" not in done.stderr, done.stderr
+    assert "--start must be X,Y or X,Y,YAW" in done.stderr and "-1000000 and 1000000" in done.stderr
+    assert not out.exists()
