@@ -12,7 +12,28 @@ The public API, stable across releases (everything else is internal and may chan
   "Test your own algorithm"), and ``FleetslamError`` / ``PluginError``, the errors they raise.
 """
 
+import os as _os
 from importlib import import_module
+
+
+def _source_tree_root() -> str | None:
+    """The repository root when this is the source tree's fleetslam/ (only this file,
+    __main__ and testing: the subpackages are the root's folders, pyproject's package-dir),
+    else None (installed, the subpackages sit in this folder)."""
+    here = _os.path.dirname(_os.path.abspath(__file__))
+    root = _os.path.dirname(here)
+    folders = ("sim", "slam", "merge", "planning", "scenarios")
+    if _os.path.isdir(_os.path.join(here, "slam")):
+        return None
+    if all(_os.path.isfile(_os.path.join(root, f, "__init__.py")) for f in folders):
+        return root
+    return None
+
+
+# run from the repository root, ./fleetslam shadows any installed copy, and a checkout without
+# the editable install's finder has no other way to its subpackages: look in the root too
+if (_root := _source_tree_root()) is not None and _root not in __path__:
+    __path__.append(_root)
 
 # name -> module; imported on first use (PEP 562), so that ``fleetslam --help`` and a plug-in's
 # ``from fleetslam import OccupancyMap`` do not load the simulator, rerun and OMPL
