@@ -32,8 +32,12 @@ no way to say "the header is the last beam's time" with increasing beam times).
 
 Written only while a car is on (a late joiner is silent until it joins, as in the run). Car
 names must be ROS names (a letter or '_' first, then letters, digits, '_'). The bag is closed by
-the runner's ``finally``, so Ctrl-C or SIGTERM leaves a readable bag; a SIGKILL does not (MCAP
-writes its index at close).
+the runner's ``finally``, so Ctrl-C or SIGTERM leaves a readable bag. A SIGKILL does not: the
+MCAP writer (rosbags) writes the file's summary and footer, and the bag's ``metadata.yaml``, only
+at close, and no reader of rosbags opens an MCAP file without its footer; the run's last
+``metrics.json`` checkpoint then says ``"bag": {"complete": false}``, and ``mcap recover``
+(the MCAP command line tool) can save the complete chunks. A write that fails (disk full) ends
+the bag there: ``error`` says why and the run reports it.
 """
 
 from __future__ import annotations
@@ -204,9 +208,14 @@ class RunBag:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         check_bag_folder(Path(folder), lidars)
+        self.folder = Path(folder)
         self.store = typestore()
-        self.writer = Writer(Path(folder), version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
+        self.writer = Writer(self.folder, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.error: str | None = None  # the first failed write: the bag stops there
+        try:
+            self.writer.open()
+        except OSError as e:
+            raise self._failed(e) from None
         self.closed = False
         self.topics: dict[str, object] = {}
         self.last_odometry: dict[str, tuple[float, np.ndarray]] = {}  # stamp s, pose
@@ -229,7 +238,26 @@ class RunBag:
         )
 
     def _write(self, connection, ns: int, message) -> None:
-        self.writer.write(connection, ns, self.store.serialize_cdr(message, message.__msgtype__))
+        if self.error is not None:
+            return
+        data = self.store.serialize_cdr(message, message.__msgtype__)
+        try:
+            self.writer.write(connection, ns, data)
+        except OSError as e:
+            self._failed(e)
+
+    def _failed(self, e: OSError):
+        """Note the first failed write (and drop the rest); returns it as an OutputError."""
+        from fleetslam.slam.output import OutputError
+
+        if self.error is None:
+            self.error = f"cannot write the bag {self.folder} ({e.strerror or e})"
+        return OutputError(self.error)
+
+    def status(self) -> dict:
+        """``{"complete", "error"}`` for metrics.json: complete once closed without an error
+        (a checkpoint written during the run says incomplete: so does a killed run's bag)."""
+        return {"complete": self.closed and self.error is None, "error": self.error}
 
     def write_turn(self, car: str, stamp: float, scan: LaserScan, odom_pose, true_pose) -> None:
         """One lidar turn of ``car``, all stamped ``stamp`` s (the turn's end): the scan (sensor
@@ -250,14 +278,31 @@ class RunBag:
         self._write(self.topics[f"{car}/ground_truth"], ns, truth)
 
     def close(self) -> None:
-        """Write the bag's index and metadata.yaml (a second call does nothing)."""
-        if not self.closed:
-            self.closed = True
-            self.writer.close()
+        """Write the bag's index and metadata.yaml (a second call does nothing); after a failed
+        write, or when these cannot be written, the bag is left as it is and ``error`` says
+        why."""
+        if self.closed:
+            return
+        self.closed = True
+        if self.error is None:
+            try:
+                self.writer.close()
+                return
+            except OSError as e:
+                self._failed(e)
+        try:
+            self.writer.abort()  # close the file, without its index or metadata.yaml
+        except (AttributeError, OSError):
+            pass
 
 
 class NullBag:
     """No bag: the runner calls it all the same."""
+
+    error = None
+
+    def status(self) -> None:
+        return None  # no bag: nothing to report
 
     def write_turn(self, car: str, stamp: float, scan: LaserScan, odom_pose, true_pose) -> None:
         pass

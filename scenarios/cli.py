@@ -2,15 +2,18 @@
 function; every error (a FleetslamError, a bad option, an unknown command) becomes one line
 ``error: ...`` on stderr and a non-zero exit, never a traceback.
 
-Exit codes: 0 done, 2 bad input (options, files), 3 a well-formed request that cannot be met
-(``plan``: blocked start or goal, no path), 130 interrupted by Ctrl-C, 143 stopped by SIGTERM.
-``fleetslam run`` prints its run folder's path on stdout (everything else goes to stderr).
+Exit codes: 0 done, 2 bad input (options, files, an output folder another command is writing
+into), 3 a well-formed request that cannot be met (``plan``: blocked start or goal, no path), 4
+a plug-in failed, 5 the output could not be written (disk full, I/O error), 130 interrupted by
+Ctrl-C, 143 stopped by SIGTERM. ``fleetslam run`` prints its run folder's path on stdout
+(everything else goes to stderr), also when it is stopped once its folder is claimed.
 """
 
 from __future__ import annotations
 
 import ipaddress
 import os
+import signal
 import sys
 import time
 from collections.abc import Iterator
@@ -37,9 +40,16 @@ from fleetslam.scenarios.cli_options import (
     workers_option,
 )
 from fleetslam.scenarios.cli_train import train_features_command
-from fleetslam.scenarios.signals import exit_code_of, sigterm_as_interrupt
+from fleetslam.scenarios.signals import (
+    STOPS,
+    Interrupted,
+    StopRequest,
+    exit_code_of,
+    signals_held,
+    sigterm_as_interrupt,
+)
 from fleetslam.slam.errors import FleetslamError
-from fleetslam.slam.output import new_out_dir, prepare_out_dir
+from fleetslam.slam.output import check_out_name, new_out_dir
 
 try:  # typer >= 0.20 vendors click as typer._click; older typer uses click itself
     from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError
@@ -67,6 +77,16 @@ def reported() -> Iterator[None]:
         fail(str(e), e.exit_code)
 
 
+def out_path(text) -> Path:
+    """A typer ``parser`` for ``--out``: refuses an empty name (which would mean the current
+    folder) and control characters such as a newline (FleetslamError, exit 2)."""
+    return check_out_name(str(text))
+
+
+def _how(code: int) -> str:
+    return "SIGTERM" if code == 143 else "Ctrl-C" if code == 130 else f"signal {code - 128}"
+
+
 def _version(value: bool) -> None:
     if value:
         from importlib.metadata import PackageNotFoundError, version
@@ -86,7 +106,8 @@ def fleetslam(
 ) -> None:
     """Multi-robot 2D lidar SLAM testbed: run scenarios, replay logs, merge maps, plan, sweep.
 
-    Exit codes: 0 done, 2 bad input, 3 no plan possible, 130 Ctrl-C, 143 SIGTERM."""
+    Exit codes: 0 done, 2 bad input, 3 no plan possible, 4 a plug-in failed, 5 the output
+    could not be written (disk full), 130 Ctrl-C, 143 SIGTERM."""
 
 
 # --- run / scenarios / view (scenarios) -----------------------------------------------------
@@ -95,7 +116,9 @@ def run(
     scenario: str = typer.Argument(
         None, help="Scenario file or built-in name (default: office_3qcars)."
     ),
-    out: Path = typer.Option(None, "--out", help="Run folder (default: runs/<name>-<time>)."),
+    out: Path = typer.Option(
+        None, "--out", parser=out_path, help="Run folder (default: runs/<name>-<time>)."
+    ),
     seed: int = typer.Option(None, "--seed", parser=Seed, help=SEED_HELP),
     duration: float = typer.Option(
         None,
@@ -116,35 +139,72 @@ def run(
 ) -> None:
     """Run a scenario headless and write its run folder; its path is printed on stdout.
 
-    SIGTERM (kill) stops a run like Ctrl-C: the folder is written, exit 143 (130 for Ctrl-C)."""
-    from fleetslam.scenarios.progress import print_summary, progress_bar
-    from fleetslam.scenarios.runner import Runner
+    SIGTERM (kill) stops a run like Ctrl-C: the folder is written, exit 143 (130 for Ctrl-C).
+    A folder another run is writing into is refused (exit 2); a write that fails (disk full)
+    ends the run with exit 5."""
+    from fleetslam.scenarios.progress import print_summary, progress_bar  # noqa: F401
+    from fleetslam.scenarios.runner import Runner  # noqa: F401 - imported before the claim
     from fleetslam.scenarios.schema import load_scenario
 
     with reported():
         spec, path = load_scenario(scenario, seed=seed, duration=duration)
         out = out or Path("runs") / f"{spec.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-        with new_out_dir(out):
-            runner = Runner(spec, out, path.parent, not no_record, slam_workers, bag)
+        with new_out_dir(out):  # claimed until the run folder is written
+            code = _run_claimed(spec, out, path.parent, not no_record, slam_workers, bag)
+    raise typer.Exit(code)
+
+
+def _run_claimed(spec, out: Path, base_dir: Path, record: bool, slam_workers, bag: bool) -> int:
+    """Build the run and run it into the claimed folder ``out``; returns the exit code. From
+    here on the folder is written and its path printed whatever happens: a signal during
+    start-up leaves scenario.yaml and metrics.json (``write_unstarted``), a later one the run
+    so far. A bad input found while the run is built is raised (FleetslamError), folder empty."""
+    from fleetslam.scenarios.progress import print_summary, progress_bar
+    from fleetslam.scenarios.runner import Runner, write_unstarted
+    from fleetslam.slam.output import OutputError
+
+    claimed_at = time.perf_counter()
+    runner = None
     try:
+        # a signal while the run is built is acted on once it is built: one landing in an
+        # import of a compiled module would come out as an ImportError
+        with StopRequest() as startup:
+            try:
+                runner = Runner(spec, out, base_dir, record, slam_workers, bag)
+            except Exception:
+                if startup.signum is None:
+                    raise
+                raise Interrupted(startup.signum) from None  # a second signal, mid-import
+        startup.check()
         with progress_bar(spec.name, float(spec.duration)) as update:
             result = runner.run(update)
     except KeyboardInterrupt as e:
         code = exit_code_of(e)
-        how = "SIGTERM" if code == 143 else "Ctrl-C" if code == 130 else f"signal {code - 128}"
-        typer.echo(
-            f"error: interrupted by {how}: the partial run is in {out} "
-            "(metrics.json has interrupted: true)",
-            err=True,
-        )
+        note = "metrics.json has interrupted: true"
+        with signals_held():  # the folder is written, whatever signal comes next
+            try:
+                if runner is None:  # stopped while the run was being built
+                    write_unstarted(spec, out, time.perf_counter() - claimed_at)
+                else:  # a no-op when run() got to write the folder
+                    runner.finish(interrupted=True)
+                    if runner.output_error() is not None:
+                        note += f"; incomplete: {runner.output_error()}"
+            except OutputError as failed:
+                note = f"incomplete: {failed}"
+            typer.echo(f"error: interrupted by {_how(code)}: the partial run is in {out} ({note})",
+                       err=True)  # fmt: skip
+            typer.echo(str(out))
+        return code
+    except FleetslamError as e:  # mid-run: a plug-in failed or an output could not be written
+        if runner is None:
+            raise  # the scenario could not be built: nothing was written
+        typer.echo(f"error: {_one_line(str(e))}; the partial run is in {out}", err=True)
         typer.echo(str(out))
-        raise typer.Exit(code) from None
-    except FleetslamError as e:  # a plug-in failed mid-run: the folder is written
-        typer.echo(f"error: {e}; the partial run is in {out}", err=True)
+        return e.exit_code
+    with signals_held():  # the work is done: a signal now changes nothing (exit 0)
+        print_summary(result)
         typer.echo(str(out))
-        raise typer.Exit(e.exit_code) from None
-    print_summary(result)
-    typer.echo(str(out))
+    return 0
 
 
 @app.command("plugins")
@@ -266,7 +326,7 @@ def replay(
         help="Kuemmerle relations file: one for all logs or F1,F2,... one per log (an empty "
         "entry skips a log: a.rel,,b.rel).",
     ),
-    out: Path = typer.Option(..., "--out", help="Output folder."),
+    out: Path = typer.Option(..., "--out", parser=out_path, help="Output folder."),
     merge: bool = typer.Option(
         False, "--merge", help="Merge the maps as 'fleetslam merge' does into OUT/merge/."
     ),
@@ -327,14 +387,15 @@ def replay(
                 progress=replay_progress,
             )
     except KeyboardInterrupt as e:
-        if len(logs) == 1 and not merge:
-            raise
-        how = "SIGTERM" if exit_code_of(e) == 143 else "Ctrl-C"
-        fail(
-            f"interrupted by {how}: the logs mapped so far are kept in {out} "
-            f"(listed in {out / 'replay.json'})",
-            exit_code_of(e),
-        )
+        code = exit_code_of(e)
+        with signals_held():
+            if len(logs) == 1 and not merge:
+                kept = "the scans replayed so far are in it (metrics.json has interrupted: true)"
+            else:
+                kept = f"the logs mapped so far are listed in {out / 'replay.json'}"
+            typer.echo(f"error: interrupted by {_how(code)}: {kept}; folder {out}", err=True)
+            typer.echo(str(out))
+        raise typer.Exit(code) from None
     several = len(res.logs) > 1 or res.merge is not None
     for run in res.logs:
         lines = _replay_summary(run.result.metrics, run.result.relations)
@@ -374,7 +435,7 @@ app.add_typer(dataset_app, name="dataset")
 @dataset_app.command("heterogeneous")
 def dataset_heterogeneous(
     scenario: str = typer.Argument(..., help="Scenario file or built-in name."),
-    out: Path = typer.Option(..., "--out", help="Output folder."),
+    out: Path = typer.Option(..., "--out", parser=out_path, help="Output folder."),
     r: str = typer.Option(
         None,
         "--r",
@@ -426,7 +487,9 @@ def dataset_split(
         parser=integer("--parts", 1, 10_000),
         help="Number of parts: consecutive windows of equal numbers of scans (1..10000).",
     ),
-    out: Path = typer.Option(..., "--out", help="Output folder for <stem>_part<k>.log."),
+    out: Path = typer.Option(
+        ..., "--out", parser=out_path, help="Output folder for <stem>_part<k>.log."
+    ),
     overlap: float = typer.Option(
         0.0,
         "--overlap",
@@ -501,7 +564,9 @@ def dataset_split(
 @app.command("merge")
 def merge_command(
     maps: list[str] = typer.Argument(..., help="map_server YAML files; the first is the reference"),
-    out: str = typer.Option(..., "--out", help="folder for global.yaml, global.pgm, merge.json"),
+    out: str = typer.Option(
+        ..., "--out", parser=out_path, help="folder for global.yaml, global.pgm, merge.json"
+    ),
     method: str = typer.Option("feature", help="pair method: feature, histogram or baseline"),
     detector: str = typer.Option(
         None, help="feature method: kaze (default), akaze, sift, orb, superpoint (needs torch)"
@@ -568,7 +633,7 @@ def plan(
     goal: str = typer.Option(
         ..., "--goal", help="Goal X,Y[,YAW] in the map frame (m, rad); YAW optional."
     ),
-    out: Path = typer.Option(..., "--out", help="Path JSON to write."),
+    out: Path = typer.Option(..., "--out", parser=out_path, help="Path JSON to write."),
     planner: str = typer.Option("rrt", "--planner", help="rrt, rrtconnect or rrtstar."),
     space: str = typer.Option("r2", "--space", help="r2, se2, reeds-shepp or dubins."),
     radius: float = typer.Option(
@@ -624,7 +689,9 @@ def plan(
 @app.command()
 def sweep(
     experiment: str = typer.Argument(..., help="Experiment name (see the list in --help)."),
-    out: Path = typer.Option(..., "--out", help="Sweep folder (case results and reports)."),
+    out: Path = typer.Option(
+        ..., "--out", parser=out_path, help="Sweep folder (case results and reports)."
+    ),
     runs: int = typer.Option(
         None,
         "--runs",
@@ -641,8 +708,7 @@ def sweep(
     from fleetslam.scenarios.sweep import run_sweep
 
     try:
-        with reported():
-            prepare_out_dir(out)
+        with reported(), new_out_dir(out):
             res = run_sweep(experiment, out, runs, workers, scheduler, quick)
     except KeyboardInterrupt as e:
         fail(
@@ -668,46 +734,68 @@ def _usage_error(e: UsageError) -> str:
     return f"{message} (see '{path} --help')"
 
 
-def cli(argv: list[str] | None = None) -> int:
+def cli(argv: list[str] | None = None, hold_signals_at_exit: bool = False) -> int:
     """Run the command line ``argv`` (default: sys.argv[1:]) and return its exit code; every
-    error is one line ``error: ...`` on stderr. SIGTERM is handled like Ctrl-C."""
+    error is one line ``error: ...`` on stderr. SIGTERM is handled like Ctrl-C.
+    ``hold_signals_at_exit``: block SIGINT and SIGTERM before returning, while this call's
+    handler is still in place (``main``: the process is about to exit)."""
     command = typer.main.get_command(app)
     args = sys.argv[1:] if argv is None else list(argv)
     with sigterm_as_interrupt():
         try:
-            with command.make_context("fleetslam", args) as ctx:
-                command.invoke(ctx)
-            return 0
-        except typer.Exit as e:
-            return e.exit_code
-        except NoArgsIsHelpError as e:  # "fleetslam" alone: its help, not an error
-            typer.echo(e.ctx.get_help())
-            return 0
-        except UsageError as e:
-            typer.echo(f"error: {_usage_error(e)}", err=True)
-            return 2
-        except ClickException as e:
-            typer.echo(f"error: {_one_line(e.format_message())}", err=True)
-            return e.exit_code
-        except typer.Abort:
-            typer.echo("error: aborted", err=True)
-            return 1
-        except FleetslamError as e:
-            typer.echo(f"error: {_one_line(str(e))}", err=True)
-            return e.exit_code
-        except KeyboardInterrupt as e:
-            how = "SIGTERM" if exit_code_of(e) == 143 else "Ctrl-C"
-            typer.echo(f"error: interrupted by {how}", err=True)
-            return exit_code_of(e)
-        except BrokenPipeError:  # e.g. 'fleetslam scenarios | head -1'
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-            return 1
+            return _invoke(command, args)
+        finally:
+            if hold_signals_at_exit:
+                signal.pthread_sigmask(signal.SIG_BLOCK, STOPS)
+
+
+def _invoke(command, args: list[str]) -> int:
+    """``cli``'s body: the command's exit code, every error as one line."""
+    try:
+        with command.make_context("fleetslam", args) as ctx:
+            command.invoke(ctx)
+        return 0
+    except typer.Exit as e:
+        return e.exit_code
+    except NoArgsIsHelpError as e:  # "fleetslam" alone: its help, not an error
+        typer.echo(e.ctx.get_help())
+        return 0
+    except UsageError as e:
+        typer.echo(f"error: {_usage_error(e)}", err=True)
+        return 2
+    except ClickException as e:
+        typer.echo(f"error: {_one_line(e.format_message())}", err=True)
+        return e.exit_code
+    except typer.Abort:
+        typer.echo("error: aborted", err=True)
+        return 1
+    except FleetslamError as e:
+        typer.echo(f"error: {_one_line(str(e))}", err=True)
+        return e.exit_code
+    except KeyboardInterrupt as e:
+        how = "SIGTERM" if exit_code_of(e) == 143 else "Ctrl-C"
+        typer.echo(f"error: interrupted by {how}", err=True)
+        return exit_code_of(e)
+    except BrokenPipeError:  # e.g. 'fleetslam scenarios | head -1'
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
 
 
 def main() -> None:
-    """Console entry point (``fleetslam``)."""
-    sys.exit(cli())
+    """Console entry point (``fleetslam``). Once the command is done, SIGINT and SIGTERM are
+    blocked until the process exits, so a signal during the interpreter's shutdown cannot turn
+    the command's exit code into a death by signal (-15): it exits with its own code."""
+    try:
+        code = cli(hold_signals_at_exit=True)
+    except KeyboardInterrupt as e:  # a signal noted just as the command returned
+        code = exit_code_of(e)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    sys.exit(code)
 
 
 if __name__ == "__main__":

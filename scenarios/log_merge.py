@@ -36,7 +36,7 @@ from fleetslam.merge.evaluation import transform_error
 from fleetslam.merge.pipeline import map_names, merge_files
 from fleetslam.merge.prior import MapPrior, read_priors
 from fleetslam.merge.result import MergeResult, Similarity2D
-from fleetslam.scenarios.signals import signals_held
+from fleetslam.scenarios.signals import StopRequest, signals_held
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.evaluation import read_relations
 from fleetslam.slam.log_split import check_log_path, log_stem, read_truth
@@ -340,9 +340,18 @@ def replay_logs(
 
 def replay_run(run: LogReplay, own_folder: bool, progress=None, **options) -> None:
     """Replay one run's log into its folder (``replay_log`` with ``options``), with a progress
-    bar labelled by its stem (by its file name when the log writes into DIR itself)."""
+    bar labelled by its stem (by its file name when the log writes into DIR itself). SIGINT
+    and SIGTERM stop it between two scans (a second one at once), never inside a SLAM update:
+    ``replay_log`` then writes the scans so far and the interrupt is raised again."""
     label = run.stem if own_folder else run.log.name
-    with progress(label) if progress is not None else nullcontext(None) as update:
+    bar = progress(label) if progress is not None else nullcontext(None)
+    with StopRequest() as stop, bar as update:
+
+        def step(done: int, total: int) -> None:
+            if update is not None:
+                update(done, total)
+            stop.check()  # a safe point: the scan is in the SLAM
+
         start = time.perf_counter()
         run.result = replay_log(
             run.log,
@@ -350,10 +359,11 @@ def replay_run(run: LogReplay, own_folder: bool, progress=None, **options) -> No
             T=run.T,
             relations=run.relations,
             out_dir=run.folder,
-            progress=update,
+            progress=step,
             **options,
         )
         run.seconds = time.perf_counter() - start
+    stop.check()  # a signal while the files were written: the next log is not started
 
 
 def merge_runs(done: LogsReplay, out: OutputFolder, priors, truth_t, truth) -> None:

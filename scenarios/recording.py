@@ -11,10 +11,18 @@ batches with ``send_columns``, every BATCH_SECONDS simulated seconds or BATCH_RO
 ``close``: one ``log`` call costs about 0.15 ms, a row of a batch of 50 about a tenth of it. The
 content is the same (entities, ``sim_time`` stamps, values); batched rows lack only rerun's
 wall-clock ``log_time`` timeline.
+
+rerun writes the file through a pipe that ``RecordingFile`` copies into it: rerun's own file
+sink, on a full disk, logs the error from its thread and then blocks every flush forever, so a
+run could neither finish nor know that its recording was cut. Here a failed write is noted
+(``Recording.error``, reported by the runner) and rerun's bytes are drained and dropped.
 """
 
 from __future__ import annotations
 
+import os
+import select
+import threading
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -143,15 +151,92 @@ class HeldRows:
     values: list = field(default_factory=list)
 
 
+F_SETPIPE_SZ = 1031  # linux/fcntl.h: a 1 MB pipe lets the copy take big bites
+PIPE_BYTES = 1 << 20
+POLL_SECONDS = 0.2
+
+
+class RecordingFile:
+    """A file rerun writes through a pipe (``sink``, a path to give ``RecordingStream.save``)
+    while a thread of ours copies the bytes into ``path``. The first write that fails (disk
+    full, I/O error) is kept in ``error`` and the rest is drained and dropped, so rerun never
+    blocks; ``close()`` (after rerun disconnected) waits for the last bytes."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.error: str | None = None
+        self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o666)
+        self.read_end, self.write_end = os.pipe()
+        try:
+            import fcntl
+
+            fcntl.fcntl(self.write_end, F_SETPIPE_SZ, PIPE_BYTES)
+        except (ImportError, OSError):
+            pass  # the default pipe size: slower, the same bytes
+        self.closing = False
+        self.thread = threading.Thread(target=self._copy, name="recording-file", daemon=True)
+        self.thread.start()
+
+    @property
+    def sink(self) -> str:
+        """The pipe's write end as a path (``/dev/fd/N``) for rerun to open."""
+        return f"/dev/fd/{self.write_end}"
+
+    def opened(self) -> None:
+        """rerun has opened the sink: close our copy of the write end, so the copy ends when
+        rerun closes its own."""
+        os.close(self.write_end)
+        self.write_end = -1
+
+    def _copy(self) -> None:
+        while True:
+            ready, _, _ = select.select([self.read_end], [], [], POLL_SECONDS)
+            if not ready:
+                if self.closing:  # rerun is done; a forked child may hold a copy of the pipe
+                    break
+                continue
+            data = os.read(self.read_end, PIPE_BYTES)
+            if not data:
+                break
+            if self.error is None:
+                self._write(memoryview(data))
+
+    def _write(self, data: memoryview) -> None:
+        try:
+            while data:
+                data = data[os.write(self.fd, data) :]
+        except OSError as e:
+            self.error = f"cannot write {self.path} ({e.strerror or e})"
+
+    def close(self) -> None:
+        """Copy the last bytes and close the file; safe to call twice."""
+        if self.write_end >= 0:
+            os.close(self.write_end)
+            self.write_end = -1
+        self.closing = True
+        self.thread.join()
+        if self.fd >= 0:
+            os.close(self.fd)
+            os.close(self.read_end)
+            self.fd = -1
+
+
 class Recording:
     """Logs a run to a ``.rrd`` file, no viewer needed. ``batch``: hold the per-turn series and
-    send them in batches (False: one ``log`` call a row, the same content)."""
+    send them in batches (False: one ``log`` call a row, the same content). ``error``: why the
+    file is incomplete (a write failed), else None."""
 
     def __init__(self, path: str | Path, robots: list[str], application_id: str = "fleetslam",
                  batch: bool = True):  # fmt: skip
         self.colours = {name: robot_colour(i) for i, name in enumerate(robots)}
         self.rec = rr.RecordingStream(application_id)
-        self.rec.save(str(path), default_blueprint=blueprint(robots))
+        self.file = RecordingFile(path)
+        try:
+            self.rec.save(self.file.sink, default_blueprint=blueprint(robots))
+        except BaseException:
+            self.file.close()
+            raise
+        self.file.opened()
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self.rec.log("maps", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self.batch = batch
@@ -479,13 +564,30 @@ class Recording:
     def search_event(self, message: str, level: str = "INFO") -> None:
         self.text("search/events", message, level)
 
+    @property
+    def error(self) -> str | None:
+        """Why the file is incomplete (its first failed write), or None."""
+        return self.file.error
+
+    def status(self) -> dict:
+        """``{"complete", "error"}`` for metrics.json: complete once closed without an error."""
+        return {"complete": self.rec is None and self.error is None, "error": self.error}
+
     def close(self) -> None:
         """Send the rows held and flush everything to the file; safe to call twice."""
         if self.rec is not None:
-            self.send_held()
-            self.rec.flush()
-            self.rec.disconnect()
-            self.rec = None
+            try:
+                self.send_held()
+                self.rec.flush()
+                self.rec.disconnect()
+            except Exception as e:
+                self.file.error = (
+                    self.file.error or f"rerun could not finish {self.file.path} ({e})"
+                )
+                raise
+            finally:
+                self.rec = None
+                self.file.close()
 
 
 def _scalar_columns(values: list) -> list:
@@ -495,6 +597,11 @@ def _scalar_columns(values: list) -> list:
 class NullRecording:
     """The do-nothing recorder used with ``--no-record``: every Recording method is a no-op,
     so the runner never checks a flag. Unknown names still fail, as on Recording."""
+
+    error = None
+
+    def status(self) -> None:
+        return None  # no recording: nothing to report
 
     def __getattr__(self, name):
         if not hasattr(Recording, name):

@@ -4,7 +4,11 @@
 at a fixed step, hands each car's scans and odometry to its consumers, and writes the run folder:
 ``scenario.yaml`` (resolved), ``recording.rrd``, ``metrics.json``, ``trajectories/`` and, when
 asked, ``bag/`` (a ROS 2 bag of every car's turns, ``bag_export``). Whatever happens midway
-(Ctrl-C, an exception), the folder is written with ``"interrupted": true``.
+(Ctrl-C, an exception), the folder is written with ``"interrupted": true``; the first
+``metrics.json`` checkpoint is written before the first step, so even a SIGKILL leaves one. A
+write that fails (disk full, I/O error) ends the run: the files that can still be written are,
+``metrics.json`` says which failed (``write_errors``) and whether the recording and the bag are
+complete, and ``run`` raises ``OutputError`` (exit 5).
 
 Three kinds of process work at once: this one (simulation, recording, planning), the cars' SLAM
 workers (``car_workers``, one per core when there are several cars) and the merger
@@ -46,7 +50,13 @@ from fleetslam.slam import se2
 from fleetslam.slam.errors import PluginError
 from fleetslam.slam.map_server import write_map
 from fleetslam.slam.occupancy_map import OccupancyMap
-from fleetslam.slam.output import OutputFolder, prepare_out_dir
+from fleetslam.slam.output import (
+    OutputError,
+    OutputFolder,
+    claim_out_dir,
+    prepare_out_dir,
+    release_out_dir,
+)
 from fleetslam.slam.trajectory import write_tum
 
 PATH_LOG_PERIOD = 1.0  # simulated s between re-logging whole paths
@@ -135,10 +145,19 @@ class Runner:
         self.scoring = MergeScoring(self.merger) if spec else None
         self.merge_clock = Every(spec.every, first=spec.every) if spec else None
         self.out_dir = prepare_out_dir(out_dir, "run folder")
+        self.claimed = claim_out_dir(self.out_dir, "run folder")  # False: the CLI holds it
         self.out = OutputFolder(self.out_dir)
-        if bag:
-            check_bag_folder(self.out.path("bag"), self.robots)
         self.bag = NullBag()
+        self.rec = NullRecording()
+        self.finished: dict | None = None  # the metrics written by finish()
+        self.start: float | None = None  # perf_counter() when run() started
+        self.write_errors: list[str] = []  # outputs that could not be written
+        try:
+            if bag:
+                check_bag_folder(self.out.path("bag"), self.robots)
+        except BaseException:
+            self.release()
+            raise
         # the processes are forked before the recording starts its threads
         self.cars = car_slams(slams, slam_workers)
         for name, slam in self.cars.slams.items():
@@ -154,6 +173,7 @@ class Runner:
         except BaseException:
             self.bag.close()
             self.close_processes()
+            self.release()
             raise
         self.path_clock = Every(PATH_LOG_PERIOD)
         self.series_clock = Every(SERIES_PERIOD)
@@ -173,32 +193,68 @@ class Runner:
 
     def run(self, progress: Callable[[float, float, float], None] | None = None) -> RunResult:
         """Step to the end (or until interrupted); ``progress(t, duration, rtf)`` is called
-        after every step. The run folder is written whatever happens."""
+        after every step. The run folder is written whatever happens; an output that could not
+        be written then raises OutputError (exit 5)."""
         progress = progress or (lambda t, duration, rtf: None)
         interrupted = True
-        start = time.perf_counter()
+        self.start = time.perf_counter()
         try:
+            self.checkpoint()  # t = 0: a run killed before its first step leaves metrics.json
             with StopRequest() as stop:
-                self.steps(progress, start, stop)
+                self.steps(progress, self.start, stop)
             interrupted = False
-        except PluginError as e:  # a plug-in failed: the run ends, its folder says why
+        except (PluginError, OutputError) as e:  # the run ends, its folder says why
             self.error = str(e)
             raise
         finally:
-            with signals_held():  # a second Ctrl-C must not cut the run folder short
-                try:
-                    if self.merger is not None:
-                        self.merger.close()
-                    self.wall_seconds = time.perf_counter() - start
-                    self.cars.settle()  # a step cut short by an interrupt
-                    metrics = self.write_outputs(interrupted)
-                finally:
-                    try:
-                        self.bag.close()  # an interrupted run leaves a readable bag
-                    finally:
-                        self.rec.close()  # sends the rows it holds
-                        self.close_processes()
+            metrics = self.finish(interrupted)
+        if self.output_error() is not None:
+            raise OutputError(self.output_error())
         return RunResult(self.out_dir, metrics, interrupted)
+
+    def finish(self, interrupted: bool) -> dict:
+        """Close the merger, the bag and the recording, write the run folder and end the
+        processes; returns the metrics written. Done once (``run`` calls it whatever happens;
+        a caller whose run was stopped before ``run`` got going calls it itself)."""
+        if self.finished is not None:
+            return self.finished
+        with signals_held():  # a second Ctrl-C must not cut the run folder short
+            try:
+                if self.merger is not None:
+                    self.merger.close()
+                if self.start is not None:
+                    self.wall_seconds = time.perf_counter() - self.start
+                self.cars.settle()  # a step cut short by an interrupt
+                for closing in (self.bag, self.rec):  # closed first: metrics.json says how
+                    try:
+                        closing.close()  # an interrupted run leaves a readable bag
+                    except Exception as e:  # its status says so (and output_error)
+                        if not closing.error:
+                            self.write_errors.append(f"{type(closing).__name__}: {e}")
+                self.finished = self.write_outputs(interrupted)
+            finally:
+                try:
+                    self.rec.close()
+                    self.bag.close()
+                finally:
+                    self.close_processes()
+                    self.release()
+        return self.finished
+
+    def output_error(self) -> str | None:
+        """Why an output is incomplete (the first failed write: the recording, the bag or a
+        file), or None."""
+        errors = [e for e in (self.rec.error, self.bag.error) if e] + self.write_errors
+        if not errors:
+            return None
+        more = f" (and {len(errors) - 1} more failed writes)" if len(errors) > 1 else ""
+        return errors[0] + more
+
+    def release(self) -> None:
+        """Give up the claim on the run folder (when this runner took it)."""
+        if self.claimed:
+            release_out_dir(self.out_dir)
+            self.claimed = False
 
     def close_processes(self) -> None:
         """End the merger's and the SLAM workers' processes (no orphan is left)."""
@@ -237,7 +293,9 @@ class Runner:
                     self.search.step(self.sim.t, self.search_map, self.rec)
             with timed("checkpoint"):
                 if self.checkpoint_clock.due(self.sim.t):
-                    self.write_metrics(self.metrics(interrupted=True, score_maps=False))
+                    self.checkpoint()
+            if self.rec.error or self.bag.error:  # a full disk: stop, keep what is written
+                raise OutputError(self.rec.error or self.bag.error)
             self.wall_seconds = time.perf_counter() - start
             progress(self.sim.t, self.scenario.duration, self.realtime_factor())
             stop.check()
@@ -454,6 +512,11 @@ class Runner:
                 **self.scoring.metrics(spec.method, raster),
                 "topology": spec.topology,
             }
+        for name, part in (("recording", self.rec), ("bag", self.bag)):
+            if (status := part.status()) is not None:
+                metrics[name] = status  # complete: false in a checkpoint, or after a failure
+        if self.write_errors:
+            metrics["write_errors"] = list(self.write_errors)
         return metrics
 
     def write_metrics(self, metrics: dict) -> None:
@@ -461,31 +524,88 @@ class Runner:
         atomically: a run killed at any moment leaves the last complete one."""
         self.out.write_json(metrics, "metrics.json")
 
+    def checkpoint(self) -> None:
+        """scenario.yaml (at t = 0) and metrics.json as they stand, without the map scores."""
+        if self.sim.t == 0:
+            write_scenario(self.out, self.scenario)
+        self.write_metrics(self.metrics(interrupted=True, score_maps=False))
+
     def write_outputs(self, interrupted: bool) -> dict:
         """scenario.yaml, TUM trajectories, SLAM maps, the merge and metrics.json (last, so a
-        complete metrics.json means a complete folder); returns the metrics."""
-        resolved = self.scenario.model_dump(mode="json")
-        self.out.write_text(yaml.safe_dump(resolved, sort_keys=False), "scenario.yaml")
-        for name, robot in self.robots.items():
-            write_tum(self.out.path("trajectories", f"{name}.gt.tum"), robot.stamps,
-                      np.array(robot.truth))  # fmt: skip
-            write_tum(self.out.path("trajectories", f"{name}.odom.tum"), robot.stamps,
-                      np.array(robot.odometry))  # fmt: skip
-            # truth in the frame the car's SLAM estimates in: evo_ape against slam.tum without
-            # alignment gives ate_rmse_m
-            write_tum(self.out.path("trajectories", f"{name}.gt_local.tum"), robot.stamps,
-                      robot.truth_local())  # fmt: skip
-            grid = robot.map()
-            if grid is not None:
-                write_tum(self.out.path("trajectories", f"{name}.slam.tum"),
-                          *robot.slam.trajectory())  # fmt: skip
-                write_map(grid, self.out.path("maps", f"{name}.yaml"))
-        if self.merger is not None and self.merger.result is not None:
-            write_map(self.merger.result.global_map, self.out.path("merge", "global.yaml"))
-            self.out.write_json(self.merger.result.to_json(), "merge", "merge.json")
+        complete metrics.json means a complete folder); returns the metrics. A file that
+        cannot be written (OutputError) is listed in ``write_errors`` and the next one is still
+        tried, metrics.json last."""
+        for write in self.file_writers():
+            try:
+                write()
+            except OutputError as e:
+                self.write_errors.append(str(e))
         metrics = self.metrics(interrupted)
-        self.write_metrics(metrics)
+        try:
+            self.write_metrics(metrics)
+        except OutputError as e:
+            self.write_errors.append(str(e))
         return metrics
+
+    def file_writers(self) -> list[Callable[[], object]]:
+        """One call per group of output files (metrics.json aside), in the order written."""
+        writers: list[Callable[[], object]] = [lambda: write_scenario(self.out, self.scenario)]
+        for robot in self.robots.values():
+            writers.append(lambda robot=robot: self.write_robot(robot))
+        if self.merger is not None and self.merger.result is not None:
+            result = self.merger.result
+            writers.append(
+                lambda: write_map(result.global_map, self.out.path("merge", "global.yaml"))
+            )
+            writers.append(lambda: self.out.write_json(result.to_json(), "merge", "merge.json"))
+        return writers
+
+    def write_robot(self, robot: RobotRun) -> None:
+        """A car's TUM trajectories and its SLAM map."""
+        name = robot.name
+        write_tum(self.out.path("trajectories", f"{name}.gt.tum"), robot.stamps,
+                  np.array(robot.truth))  # fmt: skip
+        write_tum(self.out.path("trajectories", f"{name}.odom.tum"), robot.stamps,
+                  np.array(robot.odometry))  # fmt: skip
+        # truth in the frame the car's SLAM estimates in: evo_ape against slam.tum without
+        # alignment gives ate_rmse_m
+        write_tum(self.out.path("trajectories", f"{name}.gt_local.tum"), robot.stamps,
+                  robot.truth_local())  # fmt: skip
+        grid = robot.map()
+        if grid is not None:
+            write_tum(self.out.path("trajectories", f"{name}.slam.tum"),
+                      *robot.slam.trajectory())  # fmt: skip
+            write_map(grid, self.out.path("maps", f"{name}.yaml"))
+
+
+def write_scenario(out: OutputFolder, scenario: Scenario) -> None:
+    """scenario.yaml: the scenario as resolved (every default filled in)."""
+    resolved = scenario.model_dump(mode="json")
+    out.write_text(yaml.safe_dump(resolved, sort_keys=False), "scenario.yaml")
+
+
+def write_unstarted(scenario: Scenario, out_dir: Path, wall_seconds: float,
+                    error: str | None = None) -> dict:  # fmt: skip
+    """The run folder of a run stopped before its Runner was built (a signal during start-up):
+    scenario.yaml and metrics.json (``interrupted``, ``started`` false, no robot data yet);
+    ``wall_seconds`` since the folder was claimed. Returns the metrics; OutputError when they
+    cannot be written."""
+    out = OutputFolder(out_dir)
+    metrics = {
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "sim_seconds": 0.0,
+        "wall_seconds": float(wall_seconds),
+        "realtime_factor": 0.0,
+        "interrupted": True,
+        "started": False,
+        **({"error": error} if error else {}),
+        "robots": {},
+        "events": [],
+    }
+    write_scenario(out, scenario)
+    out.write_json(metrics, "metrics.json")
+    return metrics
 
 
 def run_scenario(

@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from fleetslam.scenarios.experiments import Experiment, experiment_named
+from fleetslam.scenarios.processes import die_with_parent
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.output import strict_json, write_atomic
 
@@ -153,7 +155,10 @@ def _execute(exp: Experiment, params: list[dict], index: list[int], workers, sch
         for i, p in zip(index, params, strict=True):
             yield i, run_case(exp.name, p)
     else:
-        with ProcessPoolExecutor(workers) as pool:
+        # the workers die with this process, SIGKILL included (no orphan holds the output)
+        with ProcessPoolExecutor(
+            workers, initializer=die_with_parent, initargs=(os.getpid(),)
+        ) as pool:
             futures = {
                 pool.submit(run_case, exp.name, p): i for i, p in zip(index, params, strict=True)
             }

@@ -4,25 +4,62 @@ Every file the project writes goes through an ``OutputFolder``: a name given by 
 name, a log's stem) cannot make a path outside the folder, a JSON file is strict JSON (no NaN or
 Infinity tokens), and files are replaced atomically so a run killed midway leaves either the old
 or the new file, never half of one.
+
+A command claims its output folder (``claim_out_dir``: an advisory lock on ``FOLDER/.lock``,
+held while the command runs and released by the kernel when its process dies, SIGKILL
+included), so a second command into the same folder at the same time is refused instead of
+mixing its files with the first one's. A write that fails (disk full, I/O error, read-only file
+system) raises ``OutputError``, whose exit code (5) tells it from a bad input (2).
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import math
 import os
 import tempfile
+import unicodedata
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 from fleetslam.slam.errors import FleetslamError
 
+LOCK_NAME = ".lock"  # in a claimed folder; hidden, so no output file can take its name
+WRITE_FAILED = 5  # the exit code of a command whose output could not be written
+
+
+class OutputError(FleetslamError):
+    """An output file could not be written (disk full, I/O error, read-only file system): not
+    the user's input, so the CLI exits 5 rather than 2."""
+
+    def __init__(self, message: str):
+        super().__init__(message, exit_code=WRITE_FAILED)
+
+
+def check_out_name(path: str | Path, what: str = "--out") -> Path:
+    """``path`` as a Path, or a FleetslamError when it is empty (it would mean the current
+    folder) or holds a control character such as a newline (a path printed on stdout must be
+    one line a script can read back)."""
+    text = os.fspath(path)
+    if text == "":
+        raise FleetslamError(f"{what} is empty: give a folder name (. for the current folder)")
+    bad = next((c for c in text if unicodedata.category(c) == "Cc"), None)
+    if bad is not None:
+        raise FleetslamError(
+            f"{what} {text!r} holds a control character ({bad!r}): give a folder name on one "
+            "line, without control characters"
+        )
+    return Path(text)
+
 
 def prepare_out_dir(path: str | Path, what: str = "--out") -> Path:
     """Create the output folder ``path`` (parents too) or raise a FleetslamError saying why it
-    cannot be used (it is a file, or cannot be created or written). Returns the path."""
-    path = Path(path)
+    cannot be used (it is empty or holds a control character, it is a file, or it cannot be
+    created or written). Returns the path."""
+    path = check_out_name(path, what)
     if path.exists() and not path.is_dir():
         raise FleetslamError(f"{what} {path} is a file: give a folder to write into")
     try:
@@ -34,21 +71,81 @@ def prepare_out_dir(path: str | Path, what: str = "--out") -> Path:
     return path
 
 
+_claims: dict[Path, int] = {}  # folder (resolved) -> the open lock file this process holds
+
+
+def claim_out_dir(path: str | Path, what: str = "--out") -> bool:
+    """Claim the existing folder ``path`` for this process: an exclusive ``flock`` on its
+    ``.lock`` file, held until ``release_out_dir`` (or until the process and the children it
+    forked are gone: a killed command leaves no stale claim). A folder another process holds is
+    a FleetslamError (exit 2), before anything is written into it. Returns True when this call
+    took the claim, False when this process held it already (or the file system cannot lock:
+    the folder is then used unclaimed)."""
+    key = Path(path).resolve()
+    if key in _claims:
+        return False
+    lock = key / LOCK_NAME
+    while True:
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        except OSError as e:
+            raise FleetslamError(f"{what} {path} cannot be written ({e.strerror or e})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            os.close(fd)
+            if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                raise FleetslamError(
+                    f"{what} {path} is in use by another fleetslam command: wait for it to end "
+                    "or give another folder"
+                ) from None
+            return False  # no locking on this file system (ENOLCK, ...)
+        try:  # the holder before us may have removed the file as we opened it: lock anew
+            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except OSError:
+            same = False
+        if same:
+            _claims[key] = fd
+            return True
+        os.close(fd)
+
+
+def release_out_dir(path: str | Path) -> None:
+    """Give up this process's claim on ``path`` (if it holds one) and remove its lock file."""
+    fd = _claims.pop(Path(path).resolve(), None)
+    if fd is None:
+        return
+    try:
+        os.unlink(Path(path).resolve() / LOCK_NAME)  # while still locked: no one else took it
+    except OSError:
+        pass
+    os.close(fd)
+
+
 @contextmanager
-def new_out_dir(path: Path, what: str = "--out") -> Iterator[Path]:
-    """``prepare_out_dir(path)`` for a block; if the block then fails with a user error, a
-    folder this call created is removed again when it is still empty (nothing ran)."""
+def new_out_dir(path: str | Path, what: str = "--out") -> Iterator[Path]:
+    """``prepare_out_dir(path)`` and ``claim_out_dir`` for a block (the claim is released at
+    its end); if the block fails with a user error, a folder this call created is removed again
+    when it is still empty (nothing ran)."""
+    path = check_out_name(path, what)
     existed = path.exists()
     prepare_out_dir(path, what)
+    claimed = claim_out_dir(path, what)
     try:
         yield path
     except FleetslamError:
+        if claimed:
+            release_out_dir(path)
+            claimed = False
         if not existed:
             try:
                 path.rmdir()
             except OSError:
                 pass
         raise
+    finally:
+        if claimed:
+            release_out_dir(path)
 
 
 def strict_json(value, found: list[str] | None = None, where: str = ""):
@@ -78,7 +175,8 @@ def _umask() -> int:
 def write_atomic(path: Path, text: str | bytes) -> Path:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename, with
     the permissions a plain ``open`` would give. Raises FleetslamError when ``path`` exists and
-    is not a regular file (a device or a pipe is never replaced) or cannot be written."""
+    is not a regular file (a device or a pipe is never replaced), OutputError when it cannot be
+    written (disk full, I/O error, no permission)."""
     path = Path(path)
     if path.exists() and not path.is_file():
         raise FleetslamError(f"refusing to write {path}: it exists and is not a regular file")
@@ -91,7 +189,7 @@ def write_atomic(path: Path, text: str | bytes) -> Path:
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except OSError as e:
-        raise FleetslamError(f"cannot write {path} ({e.strerror or e})") from None
+        raise OutputError(f"cannot write {path} ({e.strerror or e})") from None
     finally:
         if tmp is not None and Path(tmp).exists():
             Path(tmp).unlink()
@@ -115,7 +213,10 @@ class OutputFolder:
         path = self.root.joinpath(*parts)
         if not path.resolve().is_relative_to(self._resolved):
             raise FleetslamError(f"refusing to write {path}: it is outside {self.root}")
-        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise OutputError(f"cannot create {path.parent} ({e.strerror or e})") from None
         return path
 
     def write_text(self, text: str, *parts: str) -> Path:

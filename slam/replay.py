@@ -96,11 +96,30 @@ def replay_log(
 
     Raises FleetslamError for invalid options, an unreadable log or relations file, a map that
     would exceed the grid size limit, and relations of which none matches the log (the output
-    files are written first in that last case, so the SLAM's work is not lost).
+    files are written first in that last case, so the SLAM's work is not lost). A
+    KeyboardInterrupt (Ctrl-C, or SIGTERM under the CLI) is raised again once ``out_dir`` holds
+    what was done so far: metrics.json with ``"interrupted": true`` and the scans fed, and the
+    trajectory and map of the scans used (``write_interrupted``).
     """
     r, T, max_range, no_return_range = check_replay_options(r, T, max_range, no_return_range)
     out = OutputFolder(prepare_out_dir(out_dir)) if out_dir is not None else None
-    log = read_log(path, scan_topic=scan_topic, odom_topic=odom_topic)
+    state = {"log": None, "slam": None, "texts": [], "fed": 0}
+    try:
+        return _replay(
+            path, r, T, relations, out, max_range, no_return_range, backend, max_scans,
+            progress, scan_topic, odom_topic, slam_options, state,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        if out is not None:
+            write_interrupted(out, path, r, T, **state)
+        raise
+
+
+def _replay(path, r, T, relations, out, max_range, no_return_range, backend, max_scans,
+            progress, scan_topic, odom_topic, slam_options, state) -> ReplayResult:  # fmt: skip
+    """``replay_log`` once its options are checked; ``state`` holds the log, the SLAM, the
+    stamp texts of the used scans and the count of scans fed, for ``write_interrupted``."""
+    log = state["log"] = read_log(path, scan_topic=scan_topic, odom_topic=odom_topic)
     rel = read_relations(relations) if relations is not None else None
     max_range = min(max_range, log.max_range)
     check_map_size(log, path, r, max_range, no_return_range)
@@ -115,11 +134,12 @@ def replay_log(
         no_return_range=no_return_range,
         **slam_options,
     )
-    texts = []
+    state["slam"], texts = slam, state["texts"]
     scans = log.scans[:max_scans]
     for done, rec in enumerate(scans, 1):
         if slam.add_scan(rec.stamp, rec.ranges, rec.angles, rec.odom):
             texts.append(rec.stamp_text)
+        state["fed"] = done
         if progress is not None:
             progress(done, len(scans))
     _, poses = slam.trajectory()
@@ -167,6 +187,44 @@ def replay_log(
     if failure is not None:
         raise failure
     return ReplayResult(slam, texts, metrics, score, paths)
+
+
+def write_interrupted(out: OutputFolder, path, r: float, T: float, log: LaserLog | None,
+                      slam: GridSlam | None, texts: list[str], fed: int) -> None:  # fmt: skip
+    """The folder of a replay stopped midway: metrics.json (``"interrupted": true``, the scans
+    fed so far and, once the SLAM has used some, its counts) and the trajectory.tum and map of
+    the scans used. Best effort: the SLAM may have been stopped inside a scan, so a file that
+    cannot be made from its state is left out (``partial_files_skipped``)."""
+    metrics = {
+        "log": str(path),
+        "r": r,
+        "T": T,
+        "interrupted": True,
+        "scans_in_log": None if log is None else len(log.scans),
+        "scans_fed": fed,
+        "scans_used": 0 if slam is None else slam.scans_used,
+    }
+    skipped = []
+    if slam is not None and slam.scans_used:
+        try:
+            _, poses = slam.trajectory()
+            write_tum(out.path("trajectory.tum"), texts, poses[: len(texts)])
+        except FleetslamError:
+            raise
+        except Exception as e:  # a scan cut short: its pose may be missing
+            skipped.append(f"trajectory.tum ({type(e).__name__})")
+        try:
+            grid = slam.map()
+            write_map(grid, out.path("map.yaml"))
+            metrics["map_shape"] = list(grid.shape)
+        except FleetslamError:
+            raise
+        except Exception as e:
+            skipped.append(f"map.yaml ({type(e).__name__})")
+        metrics.update(slam_seconds=slam.seconds, loop_closures=len(slam.loop_closures))
+    if skipped:
+        metrics["partial_files_skipped"] = skipped
+    out.write_json(metrics, "metrics.json")
 
 
 def _placeholder(log: LaserLog) -> np.ndarray:

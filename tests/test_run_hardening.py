@@ -170,10 +170,23 @@ def read_strict(path: Path) -> dict:
     return json.loads(path.read_text(), parse_constant=lambda c: pytest.fail(f"token {c}"))
 
 
+def wait_for_checkpoint(out: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    """Until metrics.json is a checkpoint after t = 0 (the first one is written at t = 0)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        wait_for(out / "metrics.json", proc, timeout)
+        if read_strict(out / "metrics.json")["sim_seconds"] > 0:
+            return
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"no checkpoint after t = 0: {proc.communicate()}")
+        time.sleep(0.2)
+
+
 @pytest.mark.slow
 def test_sigterm_leaves_a_complete_run_folder(tmp_path):
     proc, out = start_run(tmp_path, duration=600.0)
-    wait_for(out / "metrics.json", proc)  # the first checkpoint: the run is well under way
+    wait_for_checkpoint(out, proc)  # the second checkpoint: the run is well under way
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 143, stderr
@@ -189,7 +202,7 @@ def test_sigterm_leaves_a_complete_run_folder(tmp_path):
 @pytest.mark.slow
 def test_sigkill_leaves_the_last_metrics_checkpoint(tmp_path):
     proc, out = start_run(tmp_path, duration=600.0)
-    wait_for(out / "metrics.json", proc)
+    wait_for_checkpoint(out, proc)
     first = read_strict(out / "metrics.json")["sim_seconds"]
     time.sleep(1.0)
     os.kill(proc.pid, signal.SIGKILL)
@@ -226,7 +239,7 @@ def running(pid: int) -> bool:
 )
 def test_no_slam_worker_outlives_its_run(tmp_path, how, code):
     proc, out = start_run(tmp_path, 600.0, "--slam-workers", "2", cars=2)
-    wait_for(out / "metrics.json", proc)
+    wait_for_checkpoint(out, proc)
     workers = children(proc.pid)
     assert len(workers) == 2, workers  # the two cars' SLAM workers (no merger here)
     if how.startswith("Ctrl-C"):  # the workers get it too, and leave it to the runner
