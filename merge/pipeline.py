@@ -20,7 +20,7 @@ from fleetslam.merge.graph import (
     map_version,
     matching_options,
 )
-from fleetslam.merge.methods import pair_method
+from fleetslam.merge.methods import pair_method, pair_method_kind
 from fleetslam.merge.options import MergeOptions
 from fleetslam.merge.prior import (
     MapPrior,
@@ -31,7 +31,7 @@ from fleetslam.merge.prior import (
     takes_prior,
 )
 from fleetslam.merge.result import MapPlacement, MergeResult, PairResult, Similarity2D
-from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.errors import FleetslamError, PluginError
 from fleetslam.slam.map_server import read_map, write_map
 from fleetslam.slam.occupancy_map import OccupancyMap, check_grid_size
 from fleetslam.slam.output import OutputFolder, prepare_out_dir
@@ -242,7 +242,16 @@ class Merger:
         )
         if self._fused is None or self._fused[0] != key:
             grids = [entries[m.name].grid for m in merged]
-            fused = checked_fuse(grids, [m.transform for m in merged], o.resolution, o.fusion)
+            try:
+                fused = checked_fuse(grids, [m.transform for m in merged], o.resolution, o.fusion)
+            except FleetslamError as e:
+                if not pair_method_kind(o.method).plugin:
+                    raise
+                # the plug-in's transforms spread the maps over a grid too large to allocate
+                raise PluginError(
+                    f"merge method {o.method!r} placed the maps too far apart to fuse ({e}): "
+                    "check the transforms it returns (metres, b's map frame into a's)"
+                ) from None
             self._fused = (key, fused)
         return self._fused[1]
 

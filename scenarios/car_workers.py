@@ -26,12 +26,15 @@ from multiprocessing import current_process, get_context
 import numpy as np
 
 from fleetslam.scenarios.car_slam import CarSlam, ScanOffer
+from fleetslam.scenarios.processes import die_with_parent
+from fleetslam.scenarios.signals import raise_if_stopped, stop_requested
 from fleetslam.slam.errors import FleetslamError, PluginError
 
 MAX_SLAM_WORKERS = 256
 STOPS = (signal.SIGINT, signal.SIGTERM)
-SETTLE_SECONDS = 10.0  # after an interrupt: how long to wait for a worker still computing
+SETTLE_SECONDS = 3.0  # after an interrupt: how long to wait for a worker still computing
 POLL_SECONDS = 0.1  # waits are this short, so Ctrl-C works while a worker computes
+WORKER_SLACK_S = 30.0  # s beyond its plug-ins' time limits before a worker is given up
 
 
 def cores() -> int:
@@ -139,11 +142,21 @@ def _answer(slams: dict[str, CarSlam], request: tuple):
 
 def _serve(conn, slams: dict[str, CarSlam], others: list, parent: int) -> None:
     """A worker's loop: answer requests until told to stop, until the runner's end of the pipe
-    closes or until the runner is gone (a SIGKILL leaves no orphan)."""
+    closes or until the runner is gone (the kernel kills it with the runner, SIGKILL
+    included; elsewhere it polls). A runner gone mid-answer is a quiet exit, not a
+    BrokenPipeError traceback."""
+    die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the group: the runner acts
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # terminate(): a quiet exit
     for c in others:  # the other ends: the runner's end must close for EOF to reach us
         c.close()
+    try:
+        _answer_requests(conn, slams, parent)
+    except OSError:  # the runner's end is gone (BrokenPipeError, ConnectionResetError)
+        return
+
+
+def _answer_requests(conn, slams: dict[str, CarSlam], parent: int) -> None:
     while True:
         while not conn.poll(1.0):
             if os.getppid() != parent:
@@ -157,6 +170,8 @@ def _serve(conn, slams: dict[str, CarSlam], others: list, parent: int) -> None:
         reply = _answer(slams, request)
         try:
             conn.send(reply)
+        except OSError:
+            raise
         except Exception as e:  # noqa: BLE001 - e.g. a plug-in's value that cannot be pickled
             if request[0] != "ask":
                 raise
@@ -191,6 +206,7 @@ class SlamProxy:
 
     def __init__(self, workers: SlamWorkers, name: str, slam: CarSlam):
         self.method, self.r, self.T = slam.method, slam.r, slam.T
+        self.timeout_s = slam.timeout_s  # a plug-in's limit per call (None: the built-in)
         self.scans_used, self.failure, self.seconds = _state(slam)
         self._workers, self._name = workers, name
         self.known: dict = {}  # answers since the car's last scan
@@ -312,21 +328,47 @@ class SlamWorkers:
         self.pending[i] = request
         return True
 
+    def _limit(self, request: tuple) -> float | None:
+        """Seconds worker ``i`` may take over ``request`` when all the cars it asks run
+        plug-ins (three calls a scan: add_scan, pose, trajectory; two a question), None when
+        a built-in is among them (its first scans compile for a while). The plug-ins' own
+        watchdog ends a call first; this is for one stuck where it cannot reach (in C code)."""
+        cars = [o.robot for o in request[1]] if request[0] == "step" else [request[1]]
+        limits = [self.slams[name].timeout_s for name in cars]
+        if not limits or any(t is None for t in limits):
+            return None
+        calls = 3 if request[0] == "step" else 2
+        return calls * sum(limits) + WORKER_SLACK_S
+
     def _settle(self, i: int, timeout: float | None):
         """Wait for worker ``i``'s answer to its request in flight and take it (None when none
         is in flight). A step's answer updates the proxies. A worker that died, or did not
-        answer within ``timeout`` s, is lost: its cars' SLAM has failed (None)."""
+        answer within ``timeout`` s (or within its plug-ins' time limits, ``_limit``), is
+        lost: its cars' SLAM has failed (None). A stop signal raises ``Interrupted`` while it
+        waits in the run; in the run's shutdown it waits SETTLE_SECONDS at most."""
         request = self.pending[i]
         if request is None:
             return None
         conn, process = self.conns[i], self.processes[i]
+        limit = self._limit(request)
+        if limit is not None and (timeout is None or limit < timeout):
+            timeout = limit
         deadline = None if timeout is None else time.monotonic() + timeout
         try:
             while not conn.poll(POLL_SECONDS):
+                # a wait on another process is a safe point (checked first: a SIGTERM sent to
+                # the process group has stopped the workers too)
+                raise_if_stopped()
                 if not process.is_alive():
                     raise EOFError
+                if stop_requested() is not None and (timeout is None or timeout > SETTLE_SECONDS):
+                    timeout = SETTLE_SECONDS  # the shutdown after a stop: not for long
+                    deadline = time.monotonic() + timeout
                 if deadline is not None and time.monotonic() > deadline:
-                    return self._lose(i, f"its SLAM worker did not answer within {timeout:g} s")
+                    what = "add_scan" if request[0] == "step" else request[2]
+                    stuck = f" (its {what} is stuck where slam.timeout_s cannot stop it)"
+                    why = f"its SLAM worker did not answer within {timeout:g} s"
+                    return self._lose(i, why + (stuck if timeout == limit else ""))
             with _signals_deferred():
                 reply = conn.recv()
         except (EOFError, OSError):
@@ -359,7 +401,7 @@ class SlamWorkers:
         for process in self.processes:
             process.terminate()
         for process in self.processes:
-            process.join(5.0)
+            process.join(2.0)
             if process.is_alive():
                 process.kill()
                 process.join()

@@ -28,6 +28,7 @@ to metrics.json.
 from __future__ import annotations
 
 import math
+import os
 import signal
 import time
 import zlib
@@ -38,25 +39,33 @@ from multiprocessing.pool import AsyncResult, Pool
 import numpy as np
 
 from fleetslam.merge.feature import FEATURE_CACHE
+from fleetslam.merge.methods import pair_method_kind, set_plugin_timeout
 from fleetslam.merge.options import MergeOptions
 from fleetslam.merge.pipeline import Merger
 from fleetslam.merge.prior import MapPrior
 from fleetslam.merge.relocalization import relocalize
 from fleetslam.merge.result import MergeResult
+from fleetslam.scenarios.processes import die_with_parent
 from fleetslam.scenarios.robot import RobotRun
 from fleetslam.scenarios.schema import MergePriorSpec, MergeSpec
+from fleetslam.scenarios.signals import raise_if_stopped
 from fleetslam.slam import se2
+from fleetslam.slam.errors import PluginError
 from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.watchdog import DEFAULT_TIMEOUT_S
 
 PRIOR_STREAM = 14  # the random stream of the start-pose priors (issue 14), beside the seed
+MERGER_SLACK_S = 30.0  # s beyond its calls' time limits before a plug-in's merge is given up
 
 
 def merge_options(spec: MergeSpec) -> dict:
     """The MergeStage options of the scenario's merge entry: ``options``, the typed
     ``merge.options.MergeOptions`` (pair method, its options, topology, resolution) checked
-    when the scenario loaded, ``incremental`` (keep the merger's caches across merges) and
-    ``prior`` (the MergePriorSpec of the start-pose priors, or None)."""
-    return dict(options=spec.merge_options(), incremental=spec.incremental, prior=spec.prior)
+    when the scenario loaded, ``incremental`` (keep the merger's caches across merges),
+    ``prior`` (the MergePriorSpec of the start-pose priors, or None) and ``timeout_s`` (s a
+    call of a merge plug-in may take)."""
+    return dict(options=spec.merge_options(), incremental=spec.incremental, prior=spec.prior,
+                timeout_s=spec.timeout_s)  # fmt: skip
 
 
 def start_prior_noise(seed: int, name: str, spec: MergePriorSpec) -> np.ndarray:
@@ -136,10 +145,14 @@ class RunMerger:
 _RUN_MERGER: RunMerger | None = None
 
 
-def _start_merger(options: MergeOptions, incremental: bool) -> None:
-    """The initializer of the merger's process."""
+def _start_merger(options: MergeOptions, incremental: bool, timeout_s: float, parent: int) -> None:
+    """The initializer of the merger's process: it dies with the process that runs the
+    scenario (``parent``, SIGKILL included), and a merge plug-in's calls may take
+    ``timeout_s`` s each."""
     global _RUN_MERGER
+    die_with_parent(parent)
     _ignore_interrupts()
+    set_plugin_timeout(timeout_s)
     _RUN_MERGER = RunMerger(options, incremental)
 
 
@@ -176,16 +189,30 @@ class MergeStage:
     pairs_matched: int = 0
     pairs_reused: int = 0
     priors: dict = field(default_factory=dict)  # the start-pose priors of the latest merge
-    pending: tuple[list, AsyncResult] | None = None
+    pending: tuple[list, AsyncResult, float | None] | None = None  # (maps, job, deadline)
     pool: Pool | None = None
+    process: object = None  # the pool's process (multiprocessing.Process)
+
+    @property
+    def timeout_s(self) -> float:
+        """Seconds a call of a merge plug-in may take."""
+        return float(self.options.get("timeout_s", DEFAULT_TIMEOUT_S))
+
+    @property
+    def plugin(self) -> bool:
+        """Whether the pair method is a user's plug-in."""
+        return pair_method_kind(self.options["options"].method).plugin
 
     def start(self) -> None:
         """Start the merger's process. Call it before any thread exists (the recording and
         the progress bar start threads): the process is forked, which, unlike spawn and
         forkserver, does not re-import the user's main script."""
         if self.pool is None:
-            args = (self.options["options"], self.options.get("incremental", True))
+            o = self.options
+            args = (o["options"], o.get("incremental", True), self.timeout_s, os.getpid())
             self.pool = get_context("fork").Pool(1, initializer=_start_merger, initargs=args)
+            workers = getattr(self.pool, "_pool", [])  # its one worker, to notice its death
+            self.process = workers[0] if workers else None
 
     def submit(self, maps: list[tuple[RobotRun, OccupancyMap]]) -> None:
         """Start merging the maps the cars have sent (each at its own resolution); nothing
@@ -199,15 +226,25 @@ class MergeStage:
         spec = self.options.get("prior")
         priors = None if spec is None else start_priors([r for r, _ in maps], self.seed, spec)
         job = self.pool.apply_async(merge_job, (grids, names, seed, priors))
-        self.pending = (maps, job)
+        # a plug-in's calls end by themselves (the watchdog in the merger's process); this is
+        # for one stuck where that cannot reach it (in C code): every pair once, then some
+        deadline = None
+        if self.plugin:
+            deadline = time.monotonic() + len(maps) ** 2 * self.timeout_s + MERGER_SLACK_S
+        self.pending = (maps, job, deadline)
 
     def collect(self) -> MergeResult | None:
-        """The result of the merge started before (waiting for it if need be), or None."""
+        """The result of the merge started before (waiting for it if need be), or None. A
+        stop signal raises ``Interrupted`` while it waits; a merger's process that died or
+        a plug-in's merge that does not end is a PluginError."""
         if self.pending is None:
             return None
-        maps, job = self.pending
+        maps, job, deadline = self.pending
         while not job.ready():  # short waits keep Ctrl-C working while other threads run
             job.wait(0.1)
+            raise_if_stopped()  # a wait on another process is a safe point
+            if not job.ready():
+                self._check_merger(deadline)
         self.pending = None
         report = job.get()
         result = report.result
@@ -222,10 +259,35 @@ class MergeStage:
         self.pairs_reused += report.pairs_reused
         return result
 
+    def _check_merger(self, deadline: float | None) -> None:
+        """PluginError (RuntimeError for a built-in method) if the merger's process died, or
+        if a plug-in's merge is past its ``deadline``."""
+        method = self.options["options"].method
+        error = PluginError if self.plugin else RuntimeError
+        if self.process is not None and self.process.exitcode is not None:
+            raise error(
+                f"merge method {method!r}: the merger's process stopped (exit code "
+                f"{self.process.exitcode}) during a merge"
+            )
+        if deadline is not None and time.monotonic() > deadline:
+            raise PluginError(
+                f"merge method {method!r}: a merge did not end in time (each call may take "
+                f"merge.timeout_s = {self.timeout_s:g} s): a call stuck where the watchdog "
+                "cannot stop it"
+            )
+
     def close(self) -> None:
         """Stop the merger's process at once (an unfinished merge is dropped: after a normal
-        end nothing is pending, after an interrupt nobody waits for it)."""
+        end nothing is pending, after an interrupt nobody waits for it). A merge still
+        running is killed first: a plug-in stuck in it, or one that ignores SIGTERM, must not
+        hold the run (an idle process is not: it may hold the pool's queue lock, which the
+        pool's terminate then waits for)."""
         if self.pool is not None:
+            busy = self.pending is not None and not self.pending[1].ready()
+            for process in getattr(self.pool, "_pool", []) if busy else []:
+                if process.exitcode is None:
+                    process.kill()
+            self.pending = None
             self.pool.terminate()
             self.pool.join()
             self.pool = None

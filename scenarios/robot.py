@@ -103,7 +103,9 @@ class RobotRun:
     def slam_metrics(self, truth_raster=None) -> dict:
         """The issue's per-robot SLAM metrics; ``truth_raster(resolution)`` gives the ground-
         truth occupancy (bool raster, origin) of the world at a resolution (m/cell). Without
-        it the map is not scored (``map_iou`` absent: a checkpoint skips the costly part)."""
+        it the map is not scored (``map_iou`` absent: a checkpoint skips the costly part). A
+        method whose ``map()`` gives None (allowed: no map) has ``map_shape`` and ``map_iou``
+        null."""
         slam = self.slam
         _, est, truth = self.slam_trajectory()
         grid = slam.map()
@@ -112,7 +114,7 @@ class RobotRun:
             "r": slam.r,
             "T": slam.T,
             "scans_used": slam.scans_used,
-            "map_shape": list(grid.shape),
+            "map_shape": None if grid is None else list(grid.shape),
             "slam_seconds": float(slam.seconds),
             "ate_rmse_m": ate,
             "rpe_m": rpe,
@@ -120,7 +122,11 @@ class RobotRun:
             "loop_closures": None if slam.loop_closures is None else len(slam.loop_closures),
         }
         if truth_raster is not None:
-            metrics["map_iou"] = map_score(grid, *truth_raster(grid.resolution), self.start_pose)
+            metrics["map_iou"] = (
+                None
+                if grid is None
+                else map_score(grid, *truth_raster(grid.resolution), self.start_pose)
+            )
         return metrics
 
     def map(self) -> OccupancyMap | None:

@@ -33,6 +33,7 @@ from fleetslam.sim.floorplans import FLOORPLANS
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.occupancy_map import check_grid_size
 from fleetslam.slam.registry import one_of
+from fleetslam.slam.watchdog import DEFAULT_TIMEOUT_S
 
 # Upper bounds where an unbounded value means an endless or impossible run
 MAX_DURATION = 36_000.0  # simulated s (ten hours)
@@ -170,6 +171,8 @@ class SlamSpec(Strict):
     r: float = Field(20.0, ge=1.0, le=100.0)
     T: float = Field(2.5, ge=0.01, le=100.0)
     options: dict = Field(default_factory=dict)
+    # s a call of a plug-in may take (slam.watchdog); then the run ends with exit 4
+    timeout_s: float = Field(DEFAULT_TIMEOUT_S, gt=0, le=MAX_DURATION)
 
     @model_validator(mode="after")
     def known_method(self):
@@ -318,6 +321,8 @@ class MergeSpec(Strict):
     incremental: bool = True  # keep the merger's caches across merges (false: merge from scratch)
     prior: MergePriorSpec | None = None  # noisy true start poses as a merge prior (issue 14)
     partners: int | None = Field(RematchRule().partners, ge=1, le=10_000)
+    # s a call of a merge plug-in may take (slam.watchdog); then the run ends with exit 4
+    timeout_s: float = Field(DEFAULT_TIMEOUT_S, gt=0, le=MAX_DURATION)
 
     @model_validator(mode="before")
     @classmethod

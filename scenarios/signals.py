@@ -7,15 +7,10 @@ from __future__ import annotations
 
 import signal
 import threading
+import time
 from contextlib import contextmanager
 
-
-class Interrupted(KeyboardInterrupt):
-    """A run stopped by a signal; ``exit_code`` is 128 + the signal number (130, 143)."""
-
-    def __init__(self, signum: int = signal.SIGINT):
-        super().__init__(signal.Signals(signum).name)
-        self.exit_code = 128 + int(signum)
+from fleetslam.slam.watchdog import Interrupted  # noqa: F401 - re-exported: the one class
 
 
 def exit_code_of(interrupt: KeyboardInterrupt) -> int:
@@ -63,13 +58,20 @@ class StopRequest:
     update and leaves its state half-written. A second signal stops at once.
 
     A context manager; outside the main thread (where handlers cannot be set) it does nothing.
+    The latest one entered is ``StopRequest.current``: waits on another process (a SLAM
+    worker, the merger) are safe points, and ``raise_if_stopped`` raises there at once.
     """
+
+    current: StopRequest | None = None  # the latest one entered in this process
 
     def __init__(self):
         self.signum: int | None = None
+        self.at: float | None = None  # time.monotonic() of the signal
+        self.inside = False  # within the block (not yet in the run's shutdown)
         self._previous: dict = {}
 
     def __enter__(self) -> StopRequest:
+        StopRequest.current, self.inside = self, True
         if _main_thread():
             for sig in STOPS:
                 # a background job started by a script ignores SIGINT: leave it so (POSIX)
@@ -78,6 +80,7 @@ class StopRequest:
         return self
 
     def __exit__(self, *exc) -> None:
+        self.inside = False  # kept as ``current``: the shutdown still knows a stop came
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous.clear()
@@ -85,9 +88,25 @@ class StopRequest:
     def _note(self, signum, frame) -> None:
         if self.signum is not None:
             raise Interrupted(signum)
-        self.signum = signum
+        self.signum, self.at = signum, time.monotonic()
 
     def check(self) -> None:
         """Raise ``Interrupted`` if a signal arrived since the last check."""
         if self.signum is not None:
             raise Interrupted(self.signum)
+
+
+def stop_requested() -> StopRequest | None:
+    """The current StopRequest if a stop signal has arrived (within its block or after it, in
+    the run's shutdown), else None."""
+    request = StopRequest.current
+    return request if request is not None and request.signum is not None else None
+
+
+def raise_if_stopped() -> None:
+    """At a safe point of a wait on another process: raise ``Interrupted`` if a stop signal
+    arrived within the current StopRequest's block (not in the shutdown after it, which must
+    finish writing the run folder)."""
+    request = stop_requested()
+    if request is not None and request.inside:
+        raise Interrupted(request.signum)

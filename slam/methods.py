@@ -16,13 +16,27 @@ constructor's signature (or a declared ``cls.options`` dataclass) before a run s
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from dataclasses import dataclass
 
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.occupancy_map import OccupancyMap
-from fleetslam.slam.registry import Registry, options_of, plugin_options
+from fleetslam.slam.registry import (
+    Registry,
+    check_signature,
+    options_of,
+    plugin_options,
+    positional_names,
+)
 
 PROTOCOL = ("add_scan", "map", "trajectory")
+# the methods' positional arguments besides self, as the testbed calls them
+PROTOCOL_ARGUMENTS = {"add_scan": 3, "map": 0, "trajectory": 0}
+PROTOCOL_CALLS = {
+    "add_scan": "add_scan(stamp, scan, odometry)",
+    "map": "map()",
+    "trajectory": "trajectory()",
+}
 
 
 class GridSlamMethod:
@@ -83,13 +97,18 @@ class SlamMethod:
     cls: type
     options: type
 
-    def build(self, name: str, r: float, T: float, options: dict, **testbed):
-        """An instance at ``r`` and ``T`` with the user's ``options`` (checked: unknown ones
-        are a FleetslamError with "did you mean") and the ``testbed`` values it takes."""
+    def keywords(self, name: str, options: dict, **testbed) -> dict:
+        """The keyword arguments of its constructor: the user's ``options`` (checked: unknown
+        ones are a FleetslamError with "did you mean") and the ``testbed`` values it takes."""
         opts = dataclasses.asdict(check_options(self, name, options))
         taken = {f.name for f in dataclasses.fields(self.options)}
         given = {k: v for k, v in testbed.items() if k in taken and k not in options}
-        return self.cls(r, T, **{**opts, **given})
+        return {**opts, **given}
+
+    def build(self, name: str, r: float, T: float, options: dict, **testbed):
+        """An instance at ``r`` and ``T`` with the user's ``options`` and the ``testbed``
+        values it takes (``keywords``)."""
+        return self.cls(r, T, **self.keywords(name, options, **testbed))
 
 
 def check_options(method: SlamMethod, name: str, options: dict):
@@ -99,14 +118,27 @@ def check_options(method: SlamMethod, name: str, options: dict):
 
 
 def adopt(name: str, cls) -> SlamMethod:
-    """A SLAM plug-in as a SlamMethod, after checking it follows the protocol."""
+    """A SLAM plug-in as a SlamMethod, after checking it follows the protocol: a class whose
+    constructor takes (r, T) positionally (its first two parameters, whatever their names)
+    and whose ``add_scan``, ``map`` and ``trajectory`` take the testbed's arguments
+    (FleetslamError naming what to change, exit 2)."""
     missing = [m for m in PROTOCOL if not callable(getattr(cls, m, None))]
     if not isinstance(cls, type) or missing:
         raise FleetslamError(
             f"SLAM method {name!r}: {cls!r} does not follow the protocol: a class with "
             f"{', '.join(PROTOCOL)} (missing: {', '.join(missing) or 'it is not a class'})"
         )
-    return SlamMethod(cls, plugin_options(cls.__init__, ("r", "T"), f"SLAM method {name!r}"))
+    what = f"SLAM method {name!r}"
+    check_signature(cls, what, f"{cls.__name__}(r, T, **options)", 2)
+    for method, count in PROTOCOL_ARGUMENTS.items():
+        static = inspect.getattr_static(cls, method, None)
+        # a plain function is called with self first; a static or class method without
+        bound = isinstance(static, staticmethod | classmethod) or not inspect.isfunction(static)
+        given = count + (0 if bound else 1)
+        call = PROTOCOL_CALLS[method]
+        check_signature(getattr(cls, method), f"{what}: its {method}", call, given, exact=True)
+    skip = positional_names(cls, 2) or ["r", "T"]
+    return SlamMethod(cls, plugin_options(cls.__init__, skip, what))
 
 
 SLAM_METHODS: Registry[SlamMethod] = Registry("SLAM method", "fleetslam.slam", adopt)

@@ -27,6 +27,7 @@ from importlib.metadata import entry_points
 from typing import TypeVar
 
 from fleetslam.slam.errors import FleetslamError
+from fleetslam.slam.watchdog import CallFailed, guarded_call, one_line
 
 T = TypeVar("T")
 
@@ -106,32 +107,74 @@ class Registry(dict[str, T]):
 
 def import_object(spec: str, kind: str):
     """The object named by ``"package.module:attribute"``; FleetslamError if it cannot be
-    imported (the message names the module and the import error)."""
+    imported (the message names the module and the import error, on one line), also when the
+    module calls ``sys.exit`` or raises KeyboardInterrupt at import (a real Ctrl-C or SIGTERM
+    is not caught)."""
     module, _, attribute = spec.partition(":")
     if not module or not attribute:
         raise FleetslamError(f"{kind} {spec!r}: write a plug-in as 'package.module:attribute'")
     if os.getcwd() not in sys.path:  # as ``python -m`` does: the user's folder comes first
         sys.path.insert(0, os.getcwd())
     try:
-        obj = importlib.import_module(module)
-    except Exception as e:  # noqa: BLE001 - any failure of the user's module is reported
-        raise FleetslamError(
-            f"{kind} {spec!r}: cannot import {module} ({type(e).__name__}: {e})"
-        ) from None
+        obj = guarded_call(importlib.import_module, (module,))
+    except CallFailed as e:  # any failure of the user's module is reported, SystemExit too
+        raise FleetslamError(f"{kind} {spec!r}: cannot import {module} ({e.what()})") from None
     for part in attribute.split("."):
-        if not hasattr(obj, part):
+        try:
+            found = guarded_call(getattr, (obj, part, _MISSING))
+        except CallFailed as e:  # a module-level __getattr__ that raised
+            raise FleetslamError(f"{kind} {spec!r}: {module}.{part}: {e.what()}") from None
+        if found is _MISSING:
             raise FleetslamError(f"{kind} {spec!r}: {module} has no attribute {attribute!r}")
-        obj = getattr(obj, part)
+        obj = found
     return obj
+
+
+_MISSING = object()
 
 
 def _load(point, kind: str):
     try:
-        return point.load()
-    except Exception as e:  # noqa: BLE001
+        return guarded_call(point.load)
+    except CallFailed as e:
         raise FleetslamError(
-            f"{kind} {point.name!r}: cannot load entry point {point.value} "
-            f"({type(e).__name__}: {e})"
+            f"{kind} {point.name!r}: cannot load entry point {point.value} ({e.what()})"
+        ) from None
+
+
+def signature_of(fn: Callable) -> inspect.Signature | None:
+    """``fn``'s signature, or None where Python cannot tell (a function written in C)."""
+    try:
+        return inspect.signature(fn)
+    except (TypeError, ValueError):
+        return None
+
+
+def positional_names(fn: Callable, n: int) -> list[str]:
+    """The names of ``fn``'s first ``n`` positional parameters (fewer if it has fewer)."""
+    sig = signature_of(fn)
+    if sig is None:
+        return []
+    kinds = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+    return [p.name for p in sig.parameters.values() if p.kind in kinds][:n]
+
+
+def check_signature(fn: Callable, what: str, protocol: str, positional: int,
+                    keywords: Iterable[str] = (), exact: bool = False) -> None:  # fmt: skip
+    """FleetslamError (one line, exit 2) unless ``fn`` takes ``positional`` positional
+    arguments and the ``keywords``, as the plug-in ``protocol`` (e.g. "fn(a, b, *, rng,
+    **options)") calls it; ``exact``: and nothing else is required. Unchecked where Python
+    cannot tell the signature."""
+    sig = signature_of(fn)
+    if sig is None:
+        return
+    bind = sig.bind if exact else sig.bind_partial
+    try:
+        bind(*[None] * positional, **{k: None for k in keywords})
+    except TypeError as e:
+        raise FleetslamError(
+            f"{what}: {getattr(fn, '__name__', 'it')}{sig} cannot be called as {protocol} "
+            f"({one_line(e)}); change its parameters to follow the protocol"
         ) from None
 
 
@@ -146,7 +189,8 @@ def plugin_options(fn: Callable, skip: Iterable[str], kind: str) -> type:
         raise FleetslamError(f"{kind}: {fn!r} is not callable")
     skip = set(skip) | {"self"}
     required, optional = [], []
-    for p in inspect.signature(fn).parameters.values():
+    sig = signature_of(fn)
+    for p in sig.parameters.values() if sig is not None else ():
         if p.name in skip or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
             continue
         if p.default is p.empty:
