@@ -9,17 +9,37 @@ pool, or on a Dask cluster (a method must then be importable on the workers: a
 ``module:attribute`` name or an entry point, not an in-process registration). Their results
 are computed afresh on every call (a method under development changes between calls) and
 written as ``results.csv`` (one row per method and case) and ``table.md`` in the output folder.
+
+A method that fails on a case (raises, does not return within the plug-in time limit, or
+returns what the protocol does not allow) is marked failed on that case (``raised`` in
+results.csv, the ``failed`` column of table.md), never scored as refusing it;
+``BenchResult.failures`` counts them per method (the CLI warns on stderr).
+
+The benchmark's scratch files (the case store, the cases' run folders) live in a hidden
+folder inside the output folder (``SCRATCH``), removed at the end and by the next benchmark
+into the same folder: a benchmark killed with SIGKILL leaves nothing in /tmp.
 """
 
 from __future__ import annotations
 
-import tempfile
+import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from fleetslam.scenarios.experiments.bench_merge import BUILTIN_METHODS, check_detectors
 from fleetslam.scenarios.sweep import run_sweep
 from fleetslam.slam.output import prepare_out_dir
+
+SCRATCH = ".fleetslam-bench-scratch"  # inside the output folder, removed at the end
+SCRATCH_ENV = "FLEETSLAM_BENCH_SCRATCH"  # tells the cases (local worker processes too) where
+
+
+def scratch_dir() -> str | None:
+    """The folder for a case's temporary files (tempfile's ``dir``): the running benchmark's
+    scratch folder, or None (the system's, e.g. on a Dask worker of another machine)."""
+    folder = os.environ.get(SCRATCH_ENV)
+    return folder if folder and os.path.isdir(folder) else None
 
 
 @dataclass
@@ -35,6 +55,16 @@ class BenchResult:
     files: list[Path]
     table: str
     errors: list[tuple[dict, str]] = field(default_factory=list)
+    failures: dict[str, tuple[int, int]] = field(default_factory=dict)  # method: (failed, cases)
+
+    def warnings(self) -> list[str]:
+        """One line per method that failed on some cases, for stderr."""
+        return [
+            f"warning: {method} failed on {failed} of {total} cases (raised, did not return "
+            "or broke the protocol): marked failed, not scored as refusals; see 'raised' in "
+            "results.csv"
+            for method, (failed, total) in self.failures.items()
+        ]
 
 
 def merge_methods_to_rank(methods=()) -> list[str]:
@@ -99,11 +129,28 @@ def _bench(
 ) -> BenchResult:
     out = prepare_out_dir(out_dir)
     # the case store is temporary: a benchmark measures the methods as they are now, and
-    # leaves only its two files in the folder
-    with tempfile.TemporaryDirectory(prefix="fleetslam-bench-") as store:
-        res = run_sweep(benchmark, store, None, workers, scheduler, quick, progress,
+    # leaves only its two files in the folder (a killed one's scratch goes with the next)
+    scratch = out / SCRATCH
+    shutil.rmtree(scratch, ignore_errors=True)
+    scratch.mkdir()
+    before = os.environ.get(SCRATCH_ENV)
+    os.environ[SCRATCH_ENV] = str(scratch)
+    try:
+        res = run_sweep(benchmark, scratch, None, workers, scheduler, quick, progress,
                         settings={"methods": names, **(extra or {})},
                         report_dir=out)  # fmt: skip
+    finally:
+        if before is None:
+            os.environ.pop(SCRATCH_ENV, None)
+        else:
+            os.environ[SCRATCH_ENV] = before
+        shutil.rmtree(scratch, ignore_errors=True)
     cases = [(c, r) for c, r in zip(res.cases, res.results, strict=True) if "error" not in r]
     table = (out / "table.md").read_text() if (out / "table.md").is_file() else ""
-    return BenchResult(benchmark, names, out, cases, res.files, table, res.errors)
+    failures: dict[str, list[int]] = {}
+    for params, result in cases:
+        count = failures.setdefault(params.get("label", params["method"]), [0, 0])
+        count[0] += bool(result.get("raised"))
+        count[1] += 1
+    failed = {m: (f, n) for m, (f, n) in failures.items() if f}
+    return BenchResult(benchmark, names, out, cases, res.files, table, res.errors, failed)

@@ -36,6 +36,11 @@ class ScanOffer:
     odometry: np.ndarray
 
 
+class PluginStartError(FleetslamError):
+    """A SLAM plug-in whose constructor raised or did not return: the run is refused before
+    its folder exists (exit 2, as for any input that cannot run)."""
+
+
 def is_plugin(method: str) -> bool:
     """Whether the SLAM method ``method`` is a user's plug-in (not a built-in)."""
     return SLAM_METHODS.origins.get(method, "") != "built-in"
@@ -45,7 +50,7 @@ def build_slam(method: str, r: float, T: float, options: dict, car: str = "",
                timeout_s: float = DEFAULT_TIMEOUT_S, **testbed) -> CarSlam:  # fmt: skip
     """The SLAM ``method`` at ``r`` cells/m and ``T`` Hz with its ``options`` and the
     ``testbed`` values it takes, for car ``car``. A plug-in's constructor runs under the
-    watchdog: one that raises or does not return within ``timeout_s`` s is a FleetslamError
+    watchdog: one that raises or does not return within ``timeout_s`` s is a PluginStartError
     (exit 2: the run is refused before its folder exists)."""
     kind = SLAM_METHODS.lookup(method)
     keywords = kind.keywords(method, options, **testbed)
@@ -56,7 +61,7 @@ def build_slam(method: str, r: float, T: float, options: dict, car: str = "",
         impl = guarded_call(kind.cls, (r, T), keywords, timeout_s)
     except CallFailed as e:
         hint = "; raise slam.timeout_s if it needs longer" if e.timed_out else ""
-        raise FleetslamError(
+        raise PluginStartError(
             f"{_named(method, car)}: its constructor {e.why}; nothing was run{hint}"
         ) from None
     return CarSlam(method, impl, r, T, car, timeout_s)

@@ -361,14 +361,18 @@ class SlamWorkers:
                 raise_if_stopped()
                 if not process.is_alive():
                     raise EOFError
-                if stop_requested() is not None and (timeout is None or timeout > SETTLE_SECONDS):
+                stop = stop_requested()
+                if stop is not None and (timeout is None or timeout > SETTLE_SECONDS):
                     timeout = SETTLE_SECONDS  # the shutdown after a stop: not for long
                     deadline = time.monotonic() + timeout
                 if deadline is not None and time.monotonic() > deadline:
                     what = "add_scan" if request[0] == "step" else request[2]
-                    stuck = f" (its {what} is stuck where slam.timeout_s cannot stop it)"
                     why = f"its SLAM worker did not answer within {timeout:g} s"
-                    return self._lose(i, why + (stuck if timeout == limit else ""))
+                    if stop is not None:
+                        why += f" of the stop ({signal.Signals(stop.signum).name})"
+                    elif timeout == limit:
+                        why += f" (its {what} is stuck where slam.timeout_s cannot stop it)"
+                    return self._lose(i, why)
             with _signals_deferred():
                 reply = conn.recv()
         except (EOFError, OSError):

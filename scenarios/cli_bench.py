@@ -56,6 +56,8 @@ def _bench_command(which: str, doc: str) -> None:
         except KeyboardInterrupt as e:
             fail("interrupted: the benchmark wrote nothing", exit_code_of(e))
         typer.echo(res.table)
+        for line in res.warnings():
+            typer.echo(line, err=True)
         errors = f"; {len(res.errors)} cases could not be scored (errors.md)" if res.errors else ""
         typer.echo(f"wrote {out / 'results.csv'} and {out / 'table.md'}{errors}", err=True)
 

@@ -129,6 +129,18 @@ class RobotRun:
             )
         return metrics
 
+    def check_plugin_outputs(self) -> None:
+        """Ask a plug-in SLAM (not the built-in) for its map and trajectory once more, as the
+        run folder will: a failure there (PluginError) then ends the run as any other, with
+        ``error`` in metrics.json, instead of cutting the folder's writing short."""
+        slam = self.slam
+        if slam is None or slam.timeout_s is None or slam.failure or not slam.scans_used:
+            return
+        slam.map()
+        slam.trajectory()
+        if slam.loop_closures is not None:
+            len(slam.loop_closures)
+
     def map(self) -> OccupancyMap | None:
         """The car's current SLAM map (its own frame and resolution), or None."""
         if self.slam is None or self.slam.failure or self.slam.scans_used == 0:

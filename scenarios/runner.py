@@ -202,6 +202,8 @@ class Runner:
             self.checkpoint()  # t = 0: a run killed before its first step leaves metrics.json
             with StopRequest() as stop:
                 self.steps(progress, self.start, stop)
+                for robot in self.robots.values():  # a plug-in failing here is the run's error
+                    robot.check_plugin_outputs()
             interrupted = False
         except (PluginError, OutputError) as e:  # the run ends, its folder says why
             self.error = str(e)

@@ -20,7 +20,11 @@ default, else the detector's own; "superpoint+sift" names both), ranked as
 A pair is a success when the method accepts it and its transform (b's map frame into a's) is
 within 0.5 deg of the truth and, at b's centre, within one cell of the coarser map; a false
 merge is an accepted pair that is not a success (every accepted pair that shares nothing).
-The report is ``results.csv`` (one row per method and case) and ``table.md`` (the ranking).
+A method that fails on a pair (raises, does not return within the plug-in time limit, or
+breaks the protocol: a NaN transform, a confidence that is no number) is marked failed on it
+(``raised``: the one-line reason), which is neither a refusal nor a false merge; in the
+ranking a failure counts as much as a false merge. The report is ``results.csv`` (one row per
+method and case) and ``table.md`` (the ranking).
 """
 
 from __future__ import annotations
@@ -171,7 +175,9 @@ def real_cuts(seed: int) -> list[tuple]:
     spec = importlib.util.spec_from_file_location("mapcuts", mapcuts_tool())
     mapcuts = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mapcuts)
-    with tempfile.TemporaryDirectory() as tmp:
+    from fleetslam.scenarios.bench import scratch_dir  # the running benchmark's, if any
+
+    with tempfile.TemporaryDirectory(prefix="fleetslam-mapcuts-", dir=scratch_dir()) as tmp:
         mapcuts.cut_all(str(data_dir()), tmp, int(seed))
         cases = json.loads((Path(tmp) / "cases.json").read_text())
         return [
@@ -202,7 +208,8 @@ def bench_pair(p: dict) -> tuple:
 
 def merge_bench_run(p: dict) -> dict:
     """Register case ``p``'s pair with ``p["method"]`` and score it on the truth. A method
-    that raises is scored as refusing the pair, with what it raised."""
+    that fails on it (PluginError: it raised, did not return or broke the protocol) is marked
+    failed, with the reason in ``raised``: neither accepted nor refused."""
     a, b, truth, cell, at = bench_pair(p)
     rng = rng_for(p["seed"], 23, p.get("index", 0))
     raised = None
@@ -233,6 +240,7 @@ def merge_bench_run(p: dict) -> dict:
         "seconds": seconds,
         "reason": None if res is None or accepted else res.reason,
         "raised": raised,
+        "failed": raised is not None,
     }
 
 
@@ -241,26 +249,35 @@ def method_summary(method: str, results: list[dict]) -> dict:
     pos = [r for r in results if r["overlapping"]]
     neg = [r for r in results if not r["overlapping"]]
     ok = sum(r["success"] for r in pos)
+    failed = [r for r in results if r.get("raised")]
     return {
         "method": method,
         "pairs": len(pos),
         "successes": ok,
         "success_rate_pct": 100.0 * ok / len(pos) if pos else float("nan"),
         "false_merges": sum(r["false_merge"] for r in results),
-        "refused_disjoint": sum(not r["accepted"] for r in neg),
+        "refused_disjoint": sum(not r["accepted"] and not r.get("raised") for r in neg),
         "disjoint_pairs": len(neg),
         "median_rotation_error_deg": median(r["rotation_error_deg"] for r in pos),
         "median_translation_error_m": median(r["translation_error_m"] for r in pos),
-        "median_seconds": median(r["seconds"] for r in results),
-        "raised": sum(r["raised"] is not None for r in results),
+        "median_seconds": median(r["seconds"] for r in results if not r.get("raised")),
+        "failed": len(failed),
+        "cases": len(results),
     }
 
 
 def ranked(summaries: list[dict]) -> list[dict]:
-    """Best first: most successes, then fewest false merges, then fastest."""
+    """Best first: most successes, then fewest false merges and failures (a failed case counts
+    as a false merge: a method is not ranked up for failing instead of refusing), then fewest
+    failures, then fastest."""
     return sorted(
         summaries,
-        key=lambda s: (-s["successes"], s["false_merges"], np.nan_to_num(s["median_seconds"])),
+        key=lambda s: (
+            -s["successes"],
+            s["false_merges"] + s["failed"],
+            s["failed"],
+            np.nan_to_num(s["median_seconds"]),
+        ),
     )
 
 
@@ -281,7 +298,7 @@ def merge_bench_report(pairs, out_dir: Path, quick: bool) -> list[Path]:
             s["median_rotation_error_deg"],
             s["median_translation_error_m"],
             s["median_seconds"],
-            s["raised"],
+            f"{s['failed']}/{s['cases']}" if s["failed"] else "0",
         ]
         for i, s in enumerate(summaries)
     ]
@@ -294,8 +311,11 @@ def merge_bench_report(pairs, out_dir: Path, quick: bool) -> list[Path]:
             f"Pairs per method: {counts}.{real} Success: accepted, rotation error <= "
             f"{MAX_ROTATION_DEG} deg and translation error at b's centre <= one cell of the "
             "coarser map. False merges: accepted pairs that are no success, including every "
-            "accepted pair that shares nothing (apart, other, real-other). Errors: medians "
-            "over the accepted overlapping pairs; time: median wall time per pair.",
+            "accepted pair that shares nothing (apart, other, real-other). Failed: pairs on "
+            "which the method raised, did not return or broke the protocol (results.csv "
+            "'raised' says why); they are neither refusals nor false merges, and rank as "
+            "false merges. Errors: medians over the accepted overlapping pairs; time: median "
+            "wall time per pair.",
             md_table(
                 [
                     "rank",
@@ -307,7 +327,7 @@ def merge_bench_report(pairs, out_dir: Path, quick: bool) -> list[Path]:
                     "median rot err (deg)",
                     "median trans err (m)",
                     "median time (s)",
-                    "raised",
+                    "failed",
                 ],
                 rows,
             ),

@@ -10,19 +10,21 @@ Every SLAM method named, and the built-in grid SLAM, runs
   data) when present, every scan fed through the SLAM-method protocol (``LaserScan`` objects,
   the log's odometry) and scored on the Kuemmerle et al. relations (``relations/intel.relations``).
 
-Time: wall time inside the method per scan it used (ms). The report is ``results.csv`` (one
-row per method and case) and ``table.md``.
+Time: wall time inside the method per scan it used (ms). A method that fails on a case (its
+constructor or a call raised, did not return within ``slam.timeout_s``, or returned what the
+protocol does not allow) ends that case with the one-line reason in ``raised`` (the ``failed``
+column). The report is ``results.csv`` (one row per method and case) and ``table.md``.
 """
 
 from __future__ import annotations
 
 import functools
 import tempfile
-import time
 
 import numpy as np
 import yaml
 
+from fleetslam.scenarios.car_slam import PluginStartError, build_slam
 from fleetslam.scenarios.experiments.loop_closure_robustness import data_dir
 from fleetslam.scenarios.experiments.report import md_table, mean, median, write_csv
 from fleetslam.scenarios.runner import run_scenario
@@ -31,7 +33,6 @@ from fleetslam.sim.lidar import LaserScan
 from fleetslam.slam.errors import FleetslamError, PluginError
 from fleetslam.slam.evaluation import read_relations, relations_error
 from fleetslam.slam.logs import read_log
-from fleetslam.slam.methods import SLAM_METHODS
 from fleetslam.slam.output import OutputFolder
 
 SCENARIOS = ("office_3qcars", "loop_qcar")
@@ -65,13 +66,14 @@ def slam_bench_cases(runs: int, quick: bool, methods=("grid",)) -> list[dict]:
 
 
 def slam_bench_run(p: dict) -> dict:
-    """Run case ``p`` with ``p["method"]``; a method that raises ends its case with what it
-    raised (scored as nothing), not the benchmark."""
+    """Run case ``p`` with ``p["method"]``; a method that fails (PluginError, or
+    PluginStartError: its constructor failed) ends its case with the reason in ``raised``
+    (scored as nothing), not the benchmark."""
     try:
         if p["source"] == "intel":
             return intel_case(p["method"], p["r"], p["T"])
         return scenario_case(p["method"], p["source"], p["r"], p["T"], p["duration"])
-    except PluginError as e:
+    except (PluginError, PluginStartError) as e:
         return {"raised": str(e)}
 
 
@@ -84,7 +86,9 @@ def scenario_case(method: str, name: str, r: float, T: float, duration: float) -
     for robot in raw["robots"]:
         robot["slam"] = {"method": method, "r": r, "T": T}
     spec = parse_scenario(raw, source=f"{name} (bench)")
-    with tempfile.TemporaryDirectory() as tmp:
+    from fleetslam.scenarios.bench import scratch_dir  # the running benchmark's, if any
+
+    with tempfile.TemporaryDirectory(prefix="fleetslam-bench-run-", dir=scratch_dir()) as tmp:
         robots = run_scenario(spec, tmp, path.parent, record=False).metrics["robots"].values()
     seconds = sum(x["slam_seconds"] for x in robots)
     used = sum(x["scans_used"] for x in robots)
@@ -118,22 +122,16 @@ def log_scan(rec, range_max: float) -> LaserScan:
 
 
 def intel_case(method: str, r: float, T: float) -> dict:
-    """Every scan of the Intel log through ``method`` at (r, T); its trajectory scored on the
-    relations (translation m, rotation deg: mean over the relations joining two used scans)."""
+    """Every scan of the Intel log through ``method`` at (r, T), asked as a run asks it
+    (scenarios.car_slam: a plug-in under the watchdog, its values checked); its trajectory
+    scored on the relations (translation m, rotation deg: mean over the relations joining two
+    used scans)."""
     scans, max_range = intel_scans()
-    impl = SLAM_METHODS.lookup(method).build(method, r, T, {}, max_range=max_range)
-    seconds = 0.0
+    slam = build_slam(method, r, T, {}, "intel", max_range=max_range)
     for scan, odometry in scans:
-        t0 = time.perf_counter()
-        try:
-            impl.add_scan(scan.stamp, scan, np.asarray(odometry, float))
-        except Exception as e:  # noqa: BLE001 - the method under test: named, not a traceback
-            raise PluginError(
-                f"SLAM method {method!r}: add_scan raised {type(e).__name__}: {e}"
-            ) from e
-        seconds += time.perf_counter() - t0
-    stamps, poses = impl.trajectory()
-    result = {"scans_used": len(stamps), "ms_per_scan": 1e3 * seconds / max(len(stamps), 1)}
+        slam.add_scan(scan.stamp, scan, odometry)
+    stamps, poses = slam.trajectory()
+    result = {"scans_used": len(stamps), "ms_per_scan": 1e3 * slam.seconds / max(len(stamps), 1)}
     try:
         score = relations_error(stamps, poses, read_relations(data_dir() / INTEL_RELATIONS))
     except FleetslamError as e:  # no relation joins two used scans: nothing to score
@@ -166,7 +164,7 @@ def slam_bench_report(pairs, out_dir, quick: bool):
                 intel[0].get("relations_trans_m") if intel else None,
                 intel[0].get("relations_rot_deg") if intel else None,
                 median(r.get("ms_per_scan") for _, r in v),
-                sum("raised" in r for _, r in v),
+                sum(bool(r.get("raised")) for _, r in v),
             ]
         )
     detail = [
@@ -197,7 +195,7 @@ def slam_bench_report(pairs, out_dir, quick: bool):
                     "relations (m)",
                     "relations (deg)",
                     "ms per scan",
-                    "raised",
+                    "failed",
                 ],
                 summary,
             ),  # fmt: skip
@@ -211,7 +209,7 @@ def slam_bench_report(pairs, out_dir, quick: bool):
                     "map IoU",
                     "relations (m)",
                     "ms per scan",
-                    "raised",
+                    "failed",
                 ],
                 detail,
             ),  # fmt: skip
