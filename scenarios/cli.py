@@ -46,7 +46,6 @@ from fleetslam.scenarios.signals import (
     StopRequest,
     exit_code_of,
     signals_held,
-    sigterm_as_interrupt,
 )
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.output import check_out_name, new_out_dir
@@ -390,10 +389,10 @@ def replay(
         code = exit_code_of(e)
         with signals_held():
             if len(logs) == 1 and not merge:
-                kept = "the scans replayed so far are in it (metrics.json has interrupted: true)"
+                kept = f"the scans replayed so far are in {out} (metrics.json: interrupted)"
             else:
-                kept = f"the logs mapped so far are listed in {out / 'replay.json'}"
-            typer.echo(f"error: interrupted by {_how(code)}: {kept}; folder {out}", err=True)
+                kept = f"the logs mapped so far are in {out} (listed in replay.json)"
+            typer.echo(f"error: interrupted by {_how(code)}: {kept}", err=True)
             typer.echo(str(out))
         raise typer.Exit(code) from None
     several = len(res.logs) > 1 or res.merge is not None
@@ -737,16 +736,24 @@ def _usage_error(e: UsageError) -> str:
 def cli(argv: list[str] | None = None, hold_signals_at_exit: bool = False) -> int:
     """Run the command line ``argv`` (default: sys.argv[1:]) and return its exit code; every
     error is one line ``error: ...`` on stderr. SIGTERM is handled like Ctrl-C.
-    ``hold_signals_at_exit``: block SIGINT and SIGTERM before returning, while this call's
-    handler is still in place (``main``: the process is about to exit)."""
+    ``hold_signals_at_exit``: ignore SIGINT and SIGTERM from the moment the command is done
+    (``main``: the process is about to exit; an ignored signal stays ignored through the
+    interpreter's shutdown, whichever thread the kernel hands it to)."""
     command = typer.main.get_command(app)
     args = sys.argv[1:] if argv is None else list(argv)
-    with sigterm_as_interrupt():
-        try:
-            return _invoke(command, args)
-        finally:
-            if hold_signals_at_exit:
-                signal.pthread_sigmask(signal.SIG_BLOCK, STOPS)
+    previous = signal.signal(signal.SIGTERM, _interrupted)  # as sigterm_as_interrupt does
+    try:
+        return _invoke(command, args)
+    finally:
+        if hold_signals_at_exit:
+            for sig in STOPS:
+                signal.signal(sig, signal.SIG_IGN)
+        else:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupted(signum, frame):
+    raise Interrupted(signum)
 
 
 def _invoke(command, args: list[str]) -> int:
@@ -784,7 +791,7 @@ def _invoke(command, args: list[str]) -> int:
 
 def main() -> None:
     """Console entry point (``fleetslam``). Once the command is done, SIGINT and SIGTERM are
-    blocked until the process exits, so a signal during the interpreter's shutdown cannot turn
+    ignored until the process exits, so a signal during the interpreter's shutdown cannot turn
     the command's exit code into a death by signal (-15): it exits with its own code."""
     try:
         code = cli(hold_signals_at_exit=True)
