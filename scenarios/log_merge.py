@@ -341,8 +341,9 @@ def replay_logs(
 def replay_run(run: LogReplay, own_folder: bool, progress=None, **options) -> None:
     """Replay one run's log into its folder (``replay_log`` with ``options``), with a progress
     bar labelled by its stem (by its file name when the log writes into DIR itself). SIGINT
-    and SIGTERM stop it between two scans (a second one at once), never inside a SLAM update:
-    ``replay_log`` then writes the scans so far and the interrupt is raised again."""
+    and SIGTERM stop it between two scans (a second one at once), never inside a SLAM update; a
+    log replayed into DIR itself then keeps the scans so far (``replay_log``), one of several
+    leaves its folder as it was (replay.json lists it as not mapped)."""
     label = run.stem if own_folder else run.log.name
     bar = progress(label) if progress is not None else nullcontext(None)
     with StopRequest() as stop, bar as update:
@@ -360,6 +361,7 @@ def replay_run(run: LogReplay, own_folder: bool, progress=None, **options) -> No
             relations=run.relations,
             out_dir=run.folder,
             progress=step,
+            keep_partial=not own_folder,
             **options,
         )
         run.seconds = time.perf_counter() - start

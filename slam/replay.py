@@ -79,6 +79,7 @@ def replay_log(
     progress: Callable[[int, int], None] | None = None,
     scan_topic: str = "/scan",
     odom_topic: str = "/odom",
+    keep_partial: bool = True,
     **slam_options,
 ) -> ReplayResult:
     """Replay the log at ``path`` (CARMEN .log/.gz, intel_gfs .json, exp2 .dat, or a ROS bag:
@@ -98,8 +99,8 @@ def replay_log(
     would exceed the grid size limit, and relations of which none matches the log (the output
     files are written first in that last case, so the SLAM's work is not lost). A
     KeyboardInterrupt (Ctrl-C, or SIGTERM under the CLI) is raised again once ``out_dir`` holds
-    what was done so far: metrics.json with ``"interrupted": true`` and the scans fed, and the
-    trajectory and map of the scans used (``write_interrupted``).
+    what was done so far (with ``keep_partial``): metrics.json with ``"interrupted": true`` and
+    the scans fed, and the trajectory and map of the scans used (``write_interrupted``).
     """
     r, T, max_range, no_return_range = check_replay_options(r, T, max_range, no_return_range)
     out = OutputFolder(prepare_out_dir(out_dir)) if out_dir is not None else None
@@ -110,7 +111,7 @@ def replay_log(
             progress, scan_topic, odom_topic, slam_options, state,
         )  # fmt: skip
     except KeyboardInterrupt:
-        if out is not None:
+        if out is not None and keep_partial:
             write_interrupted(out, path, r, T, **state)
         raise
 
