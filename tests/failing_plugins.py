@@ -2,8 +2,10 @@
 or exit. Loadable by name (``tests.failing_plugins:SlowSlam``), so a CLI subprocess finds them.
 
 Some read the environment, so one class serves several tests: ``FLEETSLAM_TEST_SLEEP`` (s, how
-long the sleeping ones sleep; default an hour) and ``FLEETSLAM_TEST_BAD`` (which value the
-lying ones return, see ``WrongTypesSlam`` and ``bad_pair``).
+long the sleeping ones sleep; default an hour), ``FLEETSLAM_TEST_MARK`` (a file the sleeping
+ones create as they start sleeping: the test then knows the run is inside the plug-in) and
+``FLEETSLAM_TEST_BAD`` (which value the lying ones return, see ``WrongTypesSlam`` and
+``bad_pair``).
 """
 
 from __future__ import annotations
@@ -19,6 +21,10 @@ from tests.plugin_examples import OdometrySlam
 
 
 def _sleep() -> None:
+    mark = os.environ.get("FLEETSLAM_TEST_MARK")
+    if mark:
+        with open(mark, "a") as f:
+            f.write(f"{os.getpid()}\n")
     time.sleep(float(os.environ.get("FLEETSLAM_TEST_SLEEP", 3600)))
 
 
