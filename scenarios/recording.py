@@ -33,6 +33,7 @@ import rerun.blueprint as rrb
 
 from fleetslam.slam import se2
 from fleetslam.slam.occupancy_map import OccupancyMap
+from fleetslam.slam.output import OutputError
 
 TIMELINE = "sim_time"
 PALETTE = [
@@ -165,7 +166,11 @@ class RecordingFile:
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.error: str | None = None
-        self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o666)
+        try:
+            flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC
+            self.fd = os.open(self.path, flags, 0o666)
+        except OSError as e:
+            raise OutputError(f"cannot write {self.path} ({e.strerror or e})") from None
         self.read_end, self.write_end = os.pipe()
         try:
             import fcntl
