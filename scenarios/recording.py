@@ -170,7 +170,7 @@ class RecordingFile:
             flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC
             self.fd = os.open(self.path, flags, 0o666)
         except OSError as e:
-            raise OutputError(f"cannot write {self.path} ({e.strerror or e})") from None
+            raise OutputError.of(self.path, e) from None
         self.read_end, self.write_end = os.pipe()
         try:
             import fcntl

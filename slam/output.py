@@ -29,14 +29,23 @@ from fleetslam.slam.errors import FleetslamError
 
 LOCK_NAME = ".lock"  # in a claimed folder; hidden, so no output file can take its name
 WRITE_FAILED = 5  # the exit code of a command whose output could not be written
+# the errors of the storage rather than of the path the user gave: exit 5, not 2
+STORAGE_ERRORS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EROFS, errno.EFBIG})
 
 
 class OutputError(FleetslamError):
-    """An output file could not be written (disk full, I/O error, read-only file system): not
-    the user's input, so the CLI exits 5 rather than 2."""
+    """An output file could not be written. ``exit_code`` 5 when the storage failed (disk full,
+    I/O error, read-only file system: ``STORAGE_ERRORS``), 2 when the path itself cannot be
+    written (no such folder, no permission: the user's input)."""
 
-    def __init__(self, message: str):
-        super().__init__(message, exit_code=WRITE_FAILED)
+    def __init__(self, message: str, exit_code: int = WRITE_FAILED):
+        super().__init__(message, exit_code=exit_code)
+
+    @classmethod
+    def of(cls, path, e: OSError, what: str = "write") -> OutputError:
+        """``cannot <what> PATH (reason)`` for the OSError ``e``, with its exit code."""
+        code = WRITE_FAILED if e.errno in STORAGE_ERRORS else 2
+        return cls(f"cannot {what} {path} ({e.strerror or e})", exit_code=code)
 
 
 def check_out_name(path: str | Path, what: str = "--out") -> Path:
@@ -176,7 +185,8 @@ def write_atomic(path: Path, text: str | bytes) -> Path:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename, with
     the permissions a plain ``open`` would give. Raises FleetslamError when ``path`` exists and
     is not a regular file (a device or a pipe is never replaced), OutputError when it cannot be
-    written (disk full, I/O error, no permission)."""
+    written (exit 5 for a full disk, an I/O error, a read-only file system; 2 for a path that
+    cannot be written, such as a missing folder)."""
     path = Path(path)
     if path.exists() and not path.is_file():
         raise FleetslamError(f"refusing to write {path}: it exists and is not a regular file")
@@ -189,7 +199,7 @@ def write_atomic(path: Path, text: str | bytes) -> Path:
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except OSError as e:
-        raise OutputError(f"cannot write {path} ({e.strerror or e})") from None
+        raise OutputError.of(path, e) from None
     finally:
         if tmp is not None and Path(tmp).exists():
             Path(tmp).unlink()
@@ -216,7 +226,7 @@ class OutputFolder:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as e:
-            raise OutputError(f"cannot create {path.parent} ({e.strerror or e})") from None
+            raise OutputError.of(path.parent, e, "create") from None
         return path
 
     def write_text(self, text: str, *parts: str) -> Path:
