@@ -48,7 +48,7 @@ from fleetslam.scenarios.signals import (
     signals_held,
 )
 from fleetslam.slam.errors import FleetslamError
-from fleetslam.slam.output import check_out_name, new_out_dir
+from fleetslam.slam.output import LOCK_NAME, check_out_name, new_out_dir
 
 try:  # typer >= 0.20 vendors click as typer._click; older typer uses click itself
     from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError
@@ -164,7 +164,13 @@ def _run_claimed(spec, out: Path, base_dir: Path, record: bool, slam_workers, ba
 
     claimed_at = time.perf_counter()
     runner = None
+    # a new folder gets its t = 0 metrics.json at once: a SIGKILL while the run is built leaves
+    # one too (a folder holding an earlier run keeps its files until the run starts)
+    fresh = all(p.name == LOCK_NAME for p in out.iterdir())
+    early = ["scenario.yaml", "metrics.json"] if fresh else []
     try:
+        if early:
+            write_unstarted(spec, out, 0.0)
         # a signal while the run is built is acted on once it is built: one landing in an
         # import of a compiled module would come out as an ImportError
         with StopRequest() as startup:
@@ -195,8 +201,10 @@ def _run_claimed(spec, out: Path, base_dir: Path, record: bool, slam_workers, ba
             typer.echo(str(out))
         return code
     except FleetslamError as e:  # mid-run: a plug-in failed or an output could not be written
-        if runner is None:
-            raise  # the scenario could not be built: nothing was written
+        if runner is None:  # the scenario could not be built: the folder is left as it was
+            for name in early:
+                (out / name).unlink(missing_ok=True)
+            raise
         typer.echo(f"error: {_one_line(str(e))}; the partial run is in {out}", err=True)
         typer.echo(str(out))
         return e.exit_code

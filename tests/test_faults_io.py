@@ -151,20 +151,26 @@ def check_interrupted_folder(out: Path, stdout: str, stderr: str, code: int, pro
     return metrics
 
 
-@pytest.mark.parametrize("options", [[], ["--bag"]])
-def test_sigterm_during_start_up_writes_the_folder_and_prints_its_path(tmp_path, options):
-    """The signal as soon as the folder is claimed: while the Runner is built (imports of
-    compiled modules, the SLAM, the bag), or at the latest in its first steps."""
+@pytest.mark.parametrize("options, first", [([], ".lock"), (["--bag"], "metrics.json")])
+def test_sigterm_during_start_up_writes_the_folder_and_prints_its_path(tmp_path, options, first):
+    """The signal as soon as the folder is claimed (``.lock``), or once its t = 0 metrics.json
+    is written: while the Runner is built (imports of compiled modules, the SLAM, the bag), or
+    at the latest in its first steps."""
     out = tmp_path / "run"
     proc = start(["run", str(scenario_file(tmp_path, 600.0)), "--out", str(out), *options])
-    wait_for(out / ".lock", proc)
+    wait_for(out / first, proc)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = finish(proc)
     metrics = check_interrupted_folder(out, stdout, stderr, 143, proc.returncode)
     assert metrics["sim_seconds"] < 600
-    if options:
-        assert metrics["bag"] == {"complete": True, "error": None}
-        assert (out / "bag" / "metadata.yaml").is_file()
+    if metrics.get("started", True):  # the Runner was built: its bag is closed
+        assert metrics.get("bag", {"complete": True, "error": None}) == {
+            "complete": True,
+            "error": None,
+        }
+        assert not options or (out / "bag" / "metadata.yaml").is_file()
+    else:
+        assert not (out / "bag").exists()
 
 
 def test_a_signal_while_the_runner_is_built_is_acted_on_once_it_is_built(tmp_path, capsys,
@@ -255,16 +261,23 @@ def test_the_first_checkpoint_is_written_before_the_first_step(tmp_path):
     assert "q1" in seen[0]["robots"] and (tmp_path / "run" / "scenario.yaml").is_file()
 
 
-def test_a_sigkill_right_after_the_claim_still_leaves_metrics_json(tmp_path):
+@pytest.mark.parametrize("until", ["claimed", "started"])
+def test_a_sigkill_right_after_the_claim_still_leaves_metrics_json(tmp_path, until):
+    """Killed once the folder has its first metrics.json (written as soon as it is claimed),
+    or once the Runner's own t = 0 checkpoint is there (it has the bag's status)."""
     out = tmp_path / "run"
     proc = start(["run", str(scenario_file(tmp_path, 600.0)), "--bag", "--out", str(out)])
     wait_for(out / "metrics.json", proc)
+    while until == "started" and "bag" not in read_strict(out / "metrics.json"):
+        assert proc.poll() is None
+        time.sleep(0.005)
     os.kill(proc.pid, signal.SIGKILL)
     finish(proc)
     metrics = read_strict(out / "metrics.json")
-    assert metrics["interrupted"] is True
-    assert metrics["bag"]["complete"] is False  # a killed run's bag says it is incomplete
-    assert metrics["recording"]["complete"] is False
+    assert metrics["interrupted"] is True and (out / "scenario.yaml").is_file()
+    if until == "started":  # a killed run's bag and recording say they are incomplete
+        assert metrics["bag"]["complete"] is False
+        assert metrics["recording"]["complete"] is False
 
 
 # --- item 11: a SIGKILLed sweep leaves no worker ----------------------------------------------
