@@ -8,6 +8,7 @@ so stopping it stops everything it started.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -22,13 +23,28 @@ from fleetslam.slam.errors import FleetslamError
 
 
 def recording_in(run_dir: Path) -> Path:
-    """The recording of a run folder (or the .rrd file given); FleetslamError if absent."""
+    """The recording of a run folder (or the .rrd file given); FleetslamError if absent. When
+    the folder's metrics.json says the recording is incomplete (a killed run, a full disk), a
+    warning on stderr says so: the viewer shows what was written."""
     rrd = run_dir / "recording.rrd" if run_dir.is_dir() else run_dir
     if not rrd.is_file():
         raise FleetslamError(
             f"no recording at {rrd}: give a run folder written without --no-record"
         )
+    status = _recording_status(rrd.parent / "metrics.json")
+    if status is not None and status.get("complete") is False:
+        why = status.get("error") or "its run was killed, or is still running"
+        print(f"warning: {rrd} is incomplete ({why}): showing what was written", file=sys.stderr)
     return rrd
+
+
+def _recording_status(metrics: Path) -> dict | None:
+    """``recording`` of a run's metrics.json, or None when it cannot be read."""
+    try:
+        status = json.loads(metrics.read_text()).get("recording")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return status if isinstance(status, dict) else None
 
 
 def view_recording(run_dir: Path, bind: str = "127.0.0.1", port: int | None = None) -> int:

@@ -381,3 +381,18 @@ def test_a_full_disk_ends_the_run_with_one_line_and_exit_5(small_disk, options, 
     metrics = read_strict(out / "metrics.json")  # the last checkpoint that fitted
     assert metrics["interrupted"] is True and metrics[part]["complete"] is False
     assert metrics["sim_seconds"] < 300
+
+
+def test_view_warns_when_metrics_json_says_the_recording_is_incomplete(tmp_path, capsys):
+    from fleetslam.scenarios.viewer import recording_in
+
+    (tmp_path / "recording.rrd").write_bytes(b"")
+    (tmp_path / "metrics.json").write_text(json.dumps({"recording": {"complete": True}}))
+    recording_in(tmp_path)
+    assert capsys.readouterr().err == ""
+    status = {"complete": False, "error": "cannot write x (No space left on device)"}
+    (tmp_path / "metrics.json").write_text(json.dumps({"recording": status}))
+    assert recording_in(tmp_path) == tmp_path / "recording.rrd"
+    err = capsys.readouterr().err
+    assert err.startswith("warning: ") and "No space left on device" in err
+    assert len(err.splitlines()) == 1
