@@ -21,7 +21,7 @@ from pathlib import Path
 from fleetslam.scenarios.experiments import Experiment, experiment_named
 from fleetslam.scenarios.processes import die_with_parent
 from fleetslam.slam.errors import FleetslamError
-from fleetslam.slam.output import strict_json, write_atomic
+from fleetslam.slam.output import OutputError, strict_json, write_atomic
 
 
 def case_key(params: dict) -> str:
@@ -120,9 +120,12 @@ def run_sweep(
     errors = [(c, r["error"]) for c, r in zip(cases, results, strict=True) if "error" in r]
     done = [(c, r) for c, r in zip(cases, results, strict=True) if "error" not in r]
     folder = out / exp.name if report_dir is None else Path(report_dir)
-    files = exp.report(done, folder, quick) if done else []
-    if errors:
-        files.append(write_errors(folder, errors, len(cases)))
+    try:  # the cases are stored: a report that cannot be written is one line (exit 5)
+        files = exp.report(done, folder, quick) if done else []
+        if errors:
+            files.append(write_errors(folder, errors, len(cases)))
+    except OSError as e:
+        raise OutputError.of(e.filename or folder, e) from None
     return SweepResult(exp.name, out, cases, results, len(pending), reused, files, errors)
 
 
