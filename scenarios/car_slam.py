@@ -155,6 +155,8 @@ class CarSlam:
             return grid
         if not isinstance(grid, OccupancyMap):
             self._broken(f"map() returned {type(grid).__name__}, not an OccupancyMap or None")
+        if not isinstance(grid.probability, np.ndarray) or grid.probability.ndim != 2:
+            self._broken("map() returned an OccupancyMap whose probability is no 2-D array")
         rows, cols = grid.shape
         if not (0 < rows <= MAX_CELLS_PER_SIDE and 0 < cols <= MAX_CELLS_PER_SIDE):
             self._broken(
