@@ -62,8 +62,9 @@ class _Deadline(BaseException):
 
 
 def one_line(text: object, limit: int = 500) -> str:
-    """``text`` on one line (every run of whitespace with a line break becomes one space) and
-    at most ``limit`` characters: plug-in messages are printed as one ``error:`` line."""
+    """``text`` on one line (when it has line breaks or tabs, every run of whitespace becomes
+    one space) and at most ``limit`` characters: plug-in messages are printed as one
+    ``error:`` line."""
     flat = " ".join(str(text).split()) if any(c in str(text) for c in "\r\n\t\v\f") else str(text)
     return flat if len(flat) <= limit else flat[: limit - 3] + "..."
 
@@ -142,7 +143,8 @@ def guarded_call(
             try:
                 guard.inside = True
                 if guard.alarm and timeout_s is not None:  # then every second, if swallowed
-                    signal.setitimer(signal.ITIMER_REAL, timeout_s, 1.0)
+                    # (at least 1 ms: a timer of 0 s, after rounding, would be no timer)
+                    signal.setitimer(signal.ITIMER_REAL, max(timeout_s, 1e-3), 1.0)
                 value = fn(*args, **kwargs)
             finally:
                 guard.inside = False
