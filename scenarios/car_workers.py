@@ -157,6 +157,7 @@ def _serve(conn, slams: dict[str, CarSlam], others: list, parent: int) -> None:
 
 
 def _answer_requests(conn, slams: dict[str, CarSlam], parent: int) -> None:
+    """``_serve``'s loop; OSError when the runner's end of the pipe is gone."""
     while True:
         while not conn.poll(1.0):
             if os.getppid() != parent:
