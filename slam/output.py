@@ -15,7 +15,6 @@ system) raises ``OutputError``, whose exit code (5) tells it from a bad input (2
 from __future__ import annotations
 
 import errno
-import fcntl
 import json
 import math
 import os
@@ -26,6 +25,11 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from fleetslam.slam.errors import FleetslamError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: folders are used unclaimed
+    fcntl = None
 
 LOCK_NAME = ".lock"  # in a claimed folder; hidden, so no output file can take its name
 WRITE_FAILED = 5  # the exit code of a command whose output could not be written
@@ -91,7 +95,7 @@ def claim_out_dir(path: str | Path, what: str = "--out") -> bool:
     took the claim, False when this process held it already (or the file system cannot lock:
     the folder is then used unclaimed)."""
     key = Path(path).resolve()
-    if key in _claims:
+    if key in _claims or fcntl is None:
         return False
     lock = key / LOCK_NAME
     while True:
