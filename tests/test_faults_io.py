@@ -396,3 +396,23 @@ def test_view_warns_when_metrics_json_says_the_recording_is_incomplete(tmp_path,
     err = capsys.readouterr().err
     assert err.startswith("warning: ") and "No space left on device" in err
     assert len(err.splitlines()) == 1
+
+
+def test_a_bag_whose_index_cannot_be_written_is_reported_not_raised(tmp_path, monkeypatch):
+    """A nearly full disk: the turns fit, the summary and metadata.yaml written at close do
+    not (the traceback of issue 25 at ``self.bag.close()``)."""
+    from fleetslam.scenarios.bag_export import RunBag
+    from fleetslam.sim.lidar import LidarParams
+
+    bag = RunBag(tmp_path / "bag", {"q1": LidarParams()})
+
+    def full(*args):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(bag.writer, "close", full)
+    bag.close()  # no exception
+    assert bag.status() == {
+        "complete": False,
+        "error": f"cannot write the bag {tmp_path / 'bag'} (No space left on device)",
+    }
+    bag.close()  # a second call does nothing
