@@ -169,12 +169,12 @@ def _run_claimed(spec, out: Path, base_dir: Path, record: bool, slam_workers, ba
     fresh = all(p.name == LOCK_NAME for p in out.iterdir())
     early = ["scenario.yaml", "metrics.json"] if fresh else []
     try:
-        if early:
-            write_unstarted(spec, out, 0.0)
         # a signal while the run is built is acted on once it is built: one landing in an
         # import of a compiled module would come out as an ImportError
         with StopRequest() as startup:
             try:
+                if early:
+                    write_unstarted(spec, out, 0.0)
                 runner = Runner(spec, out, base_dir, record, slam_workers, bag)
             except Exception:
                 if startup.signum is None:
