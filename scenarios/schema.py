@@ -182,7 +182,9 @@ class SlamSpec(Strict):
         )
 
         method = as_value_error(SLAM_METHODS.lookup, self.method)
-        as_value_error(check_option_values, method.options, self.options, self.method)
+        as_value_error(
+            check_option_values, method.options, self.options, self.method, method.cls.__init__
+        )
         as_value_error(check_options, method, self.method, self.options)
         return self
 
@@ -515,15 +517,25 @@ def merge_settings(
     return MergeOptions(method, pair, topology, resolution=resolution)
 
 
-def check_option_values(options: type | None, given: Mapping[str, Any], method: str) -> None:
+def type_hints(obj) -> dict[str, Any]:
+    """The resolved annotations of a class or function; {} for None or annotations that do
+    not resolve (a plug-in's)."""
+    try:
+        return typing.get_type_hints(obj) if obj is not None else {}
+    except Exception:
+        return {}
+
+
+def check_option_values(
+    options: type | None, given: Mapping[str, Any], method: str, signature=None
+) -> None:
     """Refuse in the options ``given`` by name to a method (``options`` its dataclass, None:
     it has none) a NaN or infinite number anywhere, and a boolean for a field typed as a number
-    (a dataclass would take true as 1). Raises FleetslamError "<method> method option <name>:
-    give a finite number, got nan"."""
-    try:
-        types = typing.get_type_hints(options) if options is not None else {}
-    except Exception:  # a plug-in's options whose annotations do not resolve: no types known
-        types = {}
+    in the dataclass or in the annotations of ``signature`` (the constructor a dataclass made
+    from a signature came from; a dataclass would take true as 1). Raises FleetslamError
+    "<method> method option <name>: give a finite number, got nan"."""
+    declared = {k: v for k, v in type_hints(options).items() if v is not object}
+    types = type_hints(signature) | declared
     for name, value in given.items():
         bad = non_finite_in(value)
         if bad is not None:

@@ -94,10 +94,15 @@ def test_merge_options_refuse_booleans_for_numbers_and_non_finite_numbers(option
     )
 
 
-def test_slam_options_refuse_non_finite_numbers():
+def test_slam_options_refuse_non_finite_numbers_and_booleans_for_numbers():
     nan = {"method": "grid", "options": {"max_range": float("nan")}}
     with pytest.raises(FleetslamError, match="grid method option max_range: give a finite"):
         parse_scenario(changed(lambda r: r["robots"][0].update(slam=nan)))
+    true = {"method": "grid", "options": {"max_range": True}}  # typed float in its signature
+    with pytest.raises(FleetslamError, match="grid method option max_range: give a number, not"):
+        parse_scenario(changed(lambda r: r["robots"][0].update(slam=true)))
+    switch = {"method": "grid", "options": {"join_surfaces": True, "max_range": 8}}
+    assert parse_scenario(changed(lambda r: r["robots"][0].update(slam=switch)))
 
 
 # --- the search target and its time -----------------------------------------------------------
