@@ -34,7 +34,7 @@ MAX_SLAM_WORKERS = 256
 STOPS = (signal.SIGINT, signal.SIGTERM)
 SETTLE_SECONDS = 3.0  # after an interrupt: how long to wait for a worker still computing
 POLL_SECONDS = 0.1  # waits are this short, so Ctrl-C works while a worker computes
-WORKER_SLACK_S = 30.0  # s beyond its plug-ins' time limits before a worker is given up
+WORKER_SLACK_S = 10.0  # s beyond its plug-ins' time limits before a worker is given up
 
 
 def cores() -> int:

@@ -34,7 +34,6 @@ import time
 import zlib
 from dataclasses import dataclass, field
 from multiprocessing import get_context
-from multiprocessing.pool import AsyncResult, Pool
 
 import numpy as np
 
@@ -52,10 +51,10 @@ from fleetslam.scenarios.signals import raise_if_stopped
 from fleetslam.slam import se2
 from fleetslam.slam.errors import PluginError
 from fleetslam.slam.occupancy_map import OccupancyMap
-from fleetslam.slam.watchdog import DEFAULT_TIMEOUT_S
+from fleetslam.slam.watchdog import DEFAULT_TIMEOUT_S, one_line
 
 PRIOR_STREAM = 14  # the random stream of the start-pose priors (issue 14), beside the seed
-MERGER_SLACK_S = 30.0  # s beyond its calls' time limits before a plug-in's merge is given up
+MERGER_SLACK_S = 10.0  # s beyond its calls' time limits before a plug-in's merge is given up
 
 
 def merge_options(spec: MergeSpec) -> dict:
@@ -140,20 +139,43 @@ class RunMerger:
         )
 
 
-# The merger process's RunMerger, made by its pool's initializer: the process is the merger, and
-# its state must outlive one apply_async call. Never set in the process that runs the scenario.
+# The merger process's RunMerger, made as the process starts: the process is the merger, and its
+# state must outlive one merge. Never set in the process that runs the scenario.
 _RUN_MERGER: RunMerger | None = None
 
 
-def _start_merger(options: MergeOptions, incremental: bool, timeout_s: float, parent: int) -> None:
-    """The initializer of the merger's process: it dies with the process that runs the
-    scenario (``parent``, SIGKILL included), and a merge plug-in's calls may take
-    ``timeout_s`` s each."""
+def _serve_merges(conn, other, options: MergeOptions, incremental: bool, timeout_s: float,
+                  parent: int) -> None:  # fmt: skip
+    """The merger's process: it dies with the process that runs the scenario (``parent``,
+    SIGKILL included), a merge plug-in's calls may take ``timeout_s`` s each, and it answers
+    every request ``(grids, names, seed, priors)`` on ``conn`` with ``("ok", MergeReport)`` or
+    ``("raised", exception)`` until the runner's end closes. ``other``: the runner's end, closed
+    here so that EOF reaches it."""
     global _RUN_MERGER
     die_with_parent(parent)
     _ignore_interrupts()
+    other.close()
     set_plugin_timeout(timeout_s)
     _RUN_MERGER = RunMerger(options, incremental)
+    try:
+        while True:
+            try:
+                request = conn.recv()
+            except EOFError:
+                return
+            try:
+                reply = ("ok", merge_job(*request))
+            except Exception as e:  # noqa: BLE001 - raised again in the runner
+                reply = ("raised", e)
+            try:
+                conn.send(reply)
+            except OSError:
+                raise
+            except Exception as e:  # noqa: BLE001 - a value that cannot be pickled
+                why = f"the merger's answer cannot be sent back: {one_line(e)}"
+                conn.send(("raised", RuntimeError(why)))
+    except OSError:  # the runner's end is gone: a quiet exit
+        return
 
 
 def _ignore_interrupts() -> None:
@@ -174,9 +196,11 @@ def merge_job(
 @dataclass
 class MergeStage:
     """Merges the maps the cars sent, in its own process, and keeps the latest result.
-    ``submit`` starts a merge; ``collect`` takes the one started before."""
+    ``submit`` starts a merge; ``collect`` takes the one started before. The process is one
+    forked ``multiprocessing.Process`` with a pipe (not a Pool: a Pool whose worker died or was
+    killed can leave its queue's lock taken, and its terminate then waits forever)."""
 
-    options: dict  # merge_options(): the MergeOptions, incremental and prior
+    options: dict  # merge_options(): the MergeOptions, incremental, prior and timeout_s
     seed: int
     result: MergeResult | None = None
     reference: RobotRun | None = None
@@ -189,9 +213,9 @@ class MergeStage:
     pairs_matched: int = 0
     pairs_reused: int = 0
     priors: dict = field(default_factory=dict)  # the start-pose priors of the latest merge
-    pending: tuple[list, AsyncResult, float | None] | None = None  # (maps, job, deadline)
-    pool: Pool | None = None
-    process: object = None  # the pool's process (multiprocessing.Process)
+    pending: tuple[list, float | None] | None = None  # (maps, deadline) of the merge sent
+    process: object = None  # the merger's multiprocessing.Process
+    conn: object = None  # the runner's end of its pipe
 
     @property
     def timeout_s(self) -> float:
@@ -199,20 +223,27 @@ class MergeStage:
         return float(self.options.get("timeout_s", DEFAULT_TIMEOUT_S))
 
     @property
+    def method(self) -> str:
+        return self.options["options"].method
+
+    @property
     def plugin(self) -> bool:
         """Whether the pair method is a user's plug-in."""
-        return pair_method_kind(self.options["options"].method).plugin
+        return pair_method_kind(self.method).plugin
 
     def start(self) -> None:
         """Start the merger's process. Call it before any thread exists (the recording and
         the progress bar start threads): the process is forked, which, unlike spawn and
         forkserver, does not re-import the user's main script."""
-        if self.pool is None:
-            o = self.options
-            args = (o["options"], o.get("incremental", True), self.timeout_s, os.getpid())
-            self.pool = get_context("fork").Pool(1, initializer=_start_merger, initargs=args)
-            workers = getattr(self.pool, "_pool", [])  # its one worker, to notice its death
-            self.process = workers[0] if workers else None
+        if self.process is None:
+            o, context = self.options, get_context("fork")
+            self.conn, child = context.Pipe()
+            args = (child, self.conn, o["options"], o.get("incremental", True), self.timeout_s,
+                    os.getpid())  # fmt: skip
+            self.process = context.Process(target=_serve_merges, args=args, daemon=True,
+                                           name="fleetslam-merger")  # fmt: skip
+            self.process.start()
+            child.close()
 
     def submit(self, maps: list[tuple[RobotRun, OccupancyMap]]) -> None:
         """Start merging the maps the cars have sent (each at its own resolution); nothing
@@ -220,33 +251,48 @@ class MergeStage:
         if len(maps) < 2:
             return
         self.start()
+        if self.pending is not None:  # one merge at a time on the pipe (both ends block else)
+            self.collect()
         grids, names = [g for _, g in maps], [r.name for r, _ in maps]
         seed = [self.seed, self.submitted]  # one stream per merge, whatever the timing
         self.submitted += 1
         spec = self.options.get("prior")
         priors = None if spec is None else start_priors([r for r, _ in maps], self.seed, spec)
-        job = self.pool.apply_async(merge_job, (grids, names, seed, priors))
+        try:
+            self.conn.send((grids, names, seed, priors))
+        except OSError:
+            self._check_merger(None)
+            raise
         # a plug-in's calls end by themselves (the watchdog in the merger's process); this is
         # for one stuck where that cannot reach it (in C code): every pair once, then some
         deadline = None
         if self.plugin:
             deadline = time.monotonic() + len(maps) ** 2 * self.timeout_s + MERGER_SLACK_S
-        self.pending = (maps, job, deadline)
+        self.pending = (maps, deadline)
 
     def collect(self) -> MergeResult | None:
         """The result of the merge started before (waiting for it if need be), or None. A
         stop signal raises ``Interrupted`` while it waits; a merger's process that died or
-        a plug-in's merge that does not end is a PluginError."""
+        a plug-in's merge that does not end is a PluginError (RuntimeError for a built-in
+        method)."""
         if self.pending is None:
             return None
-        maps, job, deadline = self.pending
-        while not job.ready():  # short waits keep Ctrl-C working while other threads run
-            job.wait(0.1)
+        maps, deadline = self.pending
+        while not self.conn.poll(0.1):  # short waits keep Ctrl-C working
             raise_if_stopped()  # a wait on another process is a safe point
-            if not job.ready():
-                self._check_merger(deadline)
+            self._check_merger(deadline)
         self.pending = None
-        report = job.get()
+        try:
+            kind, value = self.conn.recv()
+        except (EOFError, OSError):
+            self.process.join(1.0)
+            self._check_merger(None)
+            raise
+        except Exception as e:  # noqa: BLE001 - an exception that cannot be unpickled here
+            raise RuntimeError(f"the merger's answer cannot be read: {one_line(e)}") from None
+        if kind == "raised":
+            raise value
+        report = value
         result = report.result
         # the graph may fuse in another car's frame when a larger component leaves maps[0] out
         reference = next(robot for robot, _ in maps if robot.name == result.reference)
@@ -262,35 +308,33 @@ class MergeStage:
     def _check_merger(self, deadline: float | None) -> None:
         """PluginError (RuntimeError for a built-in method) if the merger's process died, or
         if a plug-in's merge is past its ``deadline``."""
-        method = self.options["options"].method
         error = PluginError if self.plugin else RuntimeError
         if self.process is not None and self.process.exitcode is not None:
             raise error(
-                f"merge method {method!r}: the merger's process stopped (exit code "
+                f"merge method {self.method!r}: the merger's process stopped (exit code "
                 f"{self.process.exitcode}) during a merge"
             )
         if deadline is not None and time.monotonic() > deadline:
             raise PluginError(
-                f"merge method {method!r}: a merge did not end in time (each call may take "
-                f"merge.timeout_s = {self.timeout_s:g} s): a call stuck where the watchdog "
-                "cannot stop it"
+                f"merge method {self.method!r}: a merge did not end in time (each call may "
+                f"take merge.timeout_s = {self.timeout_s:g} s): a call stuck where the "
+                "watchdog cannot stop it"
             )
 
     def close(self) -> None:
         """Stop the merger's process at once (an unfinished merge is dropped: after a normal
-        end nothing is pending, after an interrupt nobody waits for it). A merge still
-        running is killed first: a plug-in stuck in it, or one that ignores SIGTERM, must not
-        hold the run (an idle process is not: it may hold the pool's queue lock, which the
-        pool's terminate then waits for)."""
-        if self.pool is not None:
-            busy = self.pending is not None and not self.pending[1].ready()
-            for process in getattr(self.pool, "_pool", []) if busy else []:
-                if process.exitcode is None:
-                    process.kill()
-            self.pending = None
-            self.pool.terminate()
-            self.pool.join()
-            self.pool = None
+        end nothing is pending, after an interrupt nobody waits for it): SIGTERM, then SIGKILL
+        after a second (a plug-in stuck in it, or one that ignores SIGTERM, must not hold the
+        run)."""
+        if self.process is not None:
+            self.process.terminate()
+            self.process.join(1.0)
+            if self.process.exitcode is None:
+                self.process.kill()
+                self.process.join()
+            self.conn.close()
+            self.process = self.conn = None
+        self.pending = None
 
     def relocalize(self, robot: RobotRun, t: float):
         """A late joiner's small local map matched against the latest global map gives its

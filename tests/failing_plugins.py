@@ -11,6 +11,7 @@ ones create as they start sleeping: the test then knows the run is inside the pl
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 
@@ -194,3 +195,26 @@ def no_rng_pair(a, b):
 def renamed_pair(first, second, *, rng, ratio: float = 0.5):
     """Follows the protocol with its own names for the maps."""
     return PairEstimate(None, 0.0, f"ratio {ratio}")
+
+
+def dying_pair(a, b, *, rng):
+    """Ends the merger's process at once (no exception to catch)."""
+    os._exit(3)
+
+
+def _blocked_sleep() -> None:
+    """Sleeps with SIGALRM blocked: a call stuck where the watchdog's timer cannot reach, as in
+    C code (only the process that waits on it can end it)."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
+    _sleep()
+
+
+def blocking_pair(a, b, *, rng):
+    _blocked_sleep()
+
+
+class BlockingSlam(OdometrySlam):
+    """``add_scan`` is stuck where the watchdog cannot reach (see ``_blocked_sleep``)."""
+
+    def add_scan(self, stamp, scan, odometry) -> None:
+        _blocked_sleep()

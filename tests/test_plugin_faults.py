@@ -135,6 +135,30 @@ def wait_for(condition, seconds: float) -> None:
         time.sleep(0.05)
 
 
+@pytest.mark.parametrize("where", ["slam", "merge"])
+def test_a_plugin_stuck_beyond_the_timers_reach_is_given_up(tmp_path, where):
+    """SIGALRM blocked, as in C code: the runner gives the worker or the merger up after the
+    plug-ins' time limits and some slack (exit 4), and kills it."""
+    if where == "slam":
+        raw, args = scenario(f"{P}:BlockingSlam", timeout_s=1), ["--slam-workers", "1"]
+        why = "its SLAM worker did not answer within 13 s (its add_scan is stuck"
+    else:
+        raw, args = scenario(merge={"method": f"{P}:blocking_pair", "timeout_s": 1}, cars=2), []
+        why = f"merge method '{P}:blocking_pair': a merge did not end in time"
+    t0 = time.monotonic()
+    done, out = cli_run(tmp_path, raw, *args)
+    assert done.returncode == 4, done.stderr
+    assert why in error_line(done.stderr) and why in metrics(out)["error"]
+    assert time.monotonic() - t0 < 60
+
+
+def test_a_merge_plugin_that_ends_the_merger_process_is_exit_4(tmp_path):
+    done, out = cli_run(tmp_path, scenario(merge={"method": f"{P}:dying_pair"}, cars=2))
+    assert done.returncode == 4, done.stderr
+    why = "the merger's process stopped (exit code 3) during a merge"
+    assert why in error_line(done.stderr) and why in metrics(out)["error"]
+
+
 # --- 1. SystemExit and KeyboardInterrupt are the plug-in's failure ----------------------------
 @pytest.mark.parametrize(
     "how, what", [("exit", "SystemExit: 0"), ("interrupt", "KeyboardInterrupt")]
