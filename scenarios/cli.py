@@ -15,6 +15,7 @@ import ipaddress
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -797,10 +798,15 @@ def _invoke(command, args: list[str]) -> int:
         return 1
 
 
+SHUTDOWN_SECONDS = 30.0  # wall s the interpreter's shutdown may take once a command is done
+
+
 def main() -> None:
     """Console entry point (``fleetslam``). Once the command is done, SIGINT and SIGTERM are
     ignored until the process exits, so a signal during the interpreter's shutdown cannot turn
-    the command's exit code into a death by signal (-15): it exits with its own code."""
+    the command's exit code into a death by signal (-15): it exits with its own code. As no
+    signal can then cut a shutdown that hangs (a thread or a child that does not end), one that
+    takes over SHUTDOWN_SECONDS is cut short, with the command's exit code."""
     try:
         code = cli(hold_signals_at_exit=True)
     except KeyboardInterrupt as e:  # a signal noted just as the command returned
@@ -810,6 +816,9 @@ def main() -> None:
             stream.flush()
         except (OSError, ValueError):
             pass
+    deadline = threading.Timer(SHUTDOWN_SECONDS, os._exit, args=(code,))
+    deadline.daemon = True  # not waited for: it only acts if the shutdown hangs
+    deadline.start()
     sys.exit(code)
 
 

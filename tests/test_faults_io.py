@@ -416,3 +416,18 @@ def test_a_bag_whose_index_cannot_be_written_is_reported_not_raised(tmp_path, mo
         "error": f"cannot write the bag {tmp_path / 'bag'} (No space left on device)",
     }
     bag.close()  # a second call does nothing
+
+
+def test_a_shutdown_that_hangs_ends_with_the_commands_exit_code():
+    """Signals are ignored once a command is done; a shutdown that hangs (a thread that never
+    ends) is cut short after SHUTDOWN_SECONDS instead of living on."""
+    code = (
+        "import sys, threading, time; import fleetslam.scenarios.cli as c; "
+        "c.SHUTDOWN_SECONDS = 1.0; threading.Thread(target=time.sleep, args=(600,)).start(); "
+        "sys.argv = ['fleetslam', 'scenarios']; c.main()"
+    )
+    started = time.monotonic()
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert time.monotonic() - started < 30 and "loop_qcar" in done.stdout
