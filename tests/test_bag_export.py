@@ -207,13 +207,21 @@ def test_replay_command_on_the_bag(run, tmp_path):
     assert np.abs(se2.wrap_angle(poses[:, 2] - want[:, 2])).max() < 1e-9
 
 
+def simulated_seconds(metrics: Path) -> float:
+    """``sim_seconds`` of a run's latest metrics.json checkpoint (0 before there is one)."""
+    try:
+        return json.loads(metrics.read_text())["sim_seconds"]
+    except (OSError, ValueError, KeyError):  # not written yet, or being replaced
+        return 0.0
+
+
 def test_sigterm_midway_leaves_a_readable_bag(tmp_path):
     out = tmp_path / "run"
     command = run_command(scenario_file(tmp_path, 120.0), out)
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
-        while not (out / "metrics.json").exists():  # the first checkpoint: 10 s simulated
+        while simulated_seconds(out / "metrics.json") < 10.0:  # the checkpoint at 10 s
             assert process.poll() is None and time.monotonic() < deadline, "no checkpoint"
             time.sleep(0.05)
         process.send_signal(signal.SIGTERM)
