@@ -17,9 +17,10 @@ Rows (``ROWS``; ``--list`` prints them):
    their poses are the truth, the odometry is made from them with seeded drift
    (``odometry_with_drift``, kinds in ``DRIFT_KINDS``), the SLAM (r = 20, every scan) runs on the
    scans with that odometry; ATE RMSE (m) in the SLAM's map frame (first pose aligned by
-   construction, no fit), and after the best SE2 alignment. CSAIL's 406 scans share 2 stamps
-   (printed as 1.13486e+09): its stamps are synthesized at 406 scans in 424 s (the duration of
-   Hess et al. 2016 Table V), in file order.
+   construction, no fit), and after the best SE2 alignment; ``truth-*-none`` feeds the truth
+   itself as odometry (the floor: GMapping's poses are an estimate too). CSAIL's 406 scans
+   share 2 stamps (printed as 1.13486e+09): its stamps are synthesized at 406 scans in 424 s
+   (the duration of Hess et al. 2016 Table V), in file order.
 3. ``sim-*``: the simulator's drives, 6 seeds (0..5): a QCar round the office and loop plans
    (as ``benchmarks/slam.py`` ``simulate``), the warehouse_6qcars and campus_12qcars cars in
    their scenarios (every car drives, one car's SLAM is run), the hospital stand-in (issue 14);
@@ -61,7 +62,7 @@ REPO = HERE.parent
 DATA = REPO.parent / "shared" / "data"
 TOLERANCE = 0.05  # a row more than 5 % worse than its previous figure is flagged
 SIM_SEEDS = list(range(6))
-TRUTH_SEEDS = [0, 1]
+TRUTH_SEEDS = [0, 1, 2, 3]  # both signs of the scale and heading errors among them
 CSAIL_SECONDS = 424.0  # Hess et al. 2016 Table V: the CSAIL data's duration (s)
 
 # ------------------------------------------------------------------------------------------
@@ -219,6 +220,9 @@ def _rows() -> list[Row]:
         "fr079": "carmen/freiburg-079-corrected.log.gz",
     }
     for name, log in truth_logs.items():
+        # no drift: the odometry is the truth; the floor of the SLAM against GMapping's poses
+        rows.append(Row(f"truth-{name}-none", f"{name} corrected, no drift (floor)", "truth",
+                        dict(log=log, drift="none", seeds=[0])))  # fmt: skip
         for kind in ("scale", "heading", "walk", "slip", "mixed"):
             rows.append(
                 Row(f"truth-{name}-{kind}", f"{name} corrected, drift {kind}", "truth",
@@ -590,7 +594,11 @@ Rows: `real-*` every scan (T = 1000), r = 20, default settings, `replay_log`;
 default. `truth-*`: the GMapping-corrected poses are the truth, the odometry made from them by
 `odometry_with_drift` (scale 3 %; heading 1 deg/m; walk 2 cm and 1 deg per sqrt(m); slip every
 20 m of 0.2 m / 5 deg; mixed: 2 %, 0.5 deg/m, 1 cm / 0.5 deg per sqrt(m), slip every 40 m), r = 20,
-every scan, seeds 0 and 1; CSAIL's stamps (406 scans on 2 stamps) synthesized at 424 s / 406.
+every scan, seeds 0..3 (the signs of the scale and heading errors are drawn per seed: these two
+kinds differ between seeds only in sign); `truth-*-none` feeds the truth itself as odometry, the
+floor set by the SLAM's disagreement with GMapping's poses (which are an estimate, not a survey);
+CSAIL's stamps (406 scans on 2 stamps) synthesized at 424 s / 406. Std over seeds is the
+population std.
 `sim-*`: seeds 0..5, T = 2.5 for the plans (the scenario's own T for scenario cars); the
 warehouse and campus rows drive every car of the scenario and run one car's SLAM."""
 
