@@ -11,8 +11,9 @@ Rows (``ROWS``; ``--list`` prints them):
    ``fleetslam replay LOG --T 1000 --relations R`` does) and scored by the relations metric of
    Kuemmerle et al. 2009: translation error mean and std (m), rotation error mean (deg).
    Cartographer's published figure (Hess et al. 2016, SOURCES.md 5a) and release b904309's
-   (issue 23) beside them. ``real-fr079-carmen-wd2`` is a diagnostic variant, not a default:
-   ``window_drifts = 2.0``, the value before commit 58c2fcb.
+   (issue 23) beside them. ``real-fr079-carmen-wd2`` (and ``sim-warehouse-qcar3-r10-wd2`` in
+   3.) are diagnostic variants, not defaults: ``window_drifts = 2.0``, the value before commit
+   58c2fcb.
 2. ``truth-*``: the GMapping-corrected logs (ACES, CSAIL, Freiburg 079) as logs with known truth:
    their poses are the truth, the odometry is made from them with seeded drift
    (``odometry_with_drift``, kinds in ``DRIFT_KINDS``), the SLAM (r = 20, every scan) runs on the
@@ -247,6 +248,12 @@ def _rows() -> list[Row]:
                 Row(f"sim-{scenario.split('_')[0]}-{car}-r{r}", f"{scenario} {car}", "sim",
                     dict(scenario=scenario, car=car, r=r, seeds=SIM_SEEDS))
             )  # fmt: skip
+    # diagnostic, not a default: window_drifts 2.0 (before 58c2fcb) on the known aliasing case
+    rows.append(
+        Row("sim-warehouse-qcar3-r10-wd2", "warehouse_6qcars qcar3, window_drifts 2.0 (diagnostic)",
+            "sim", dict(scenario="warehouse_6qcars", car="qcar3", r=10, seeds=SIM_SEEDS,
+                        backend={"window_drifts": 2.0}))
+    )  # fmt: skip
     for r in (10, 20):
         rows.append(
             Row(f"sim-hospital-r{r}", "hospital stand-in, 360 beams to 80 m, 260 s", "sim",
@@ -420,7 +427,7 @@ def run_sim(p: dict, seeds) -> dict:
             lidar = LidarParams(**p.get("lidar", {}))
             driver = PurePursuit(rotate_route(ROUTES[plan], start), p.get("speed", 0.8), loop=True)
             sim.add_car("car", start, QCarParams(), lidar, driver)
-            slam = make_grid_slam(p["r"], 2.5, max_range=lidar.max_range)
+            slam = make_grid_slam(p["r"], 2.5, p.get("backend", "graph"), max_range=lidar.max_range)
             runs.append(drive(sim, "car", start, slam, p["duration"]))
         else:
             from fleetslam.scenarios.schema import load_scenario
@@ -429,9 +436,12 @@ def run_sim(p: dict, seeds) -> dict:
             scenario, path = load_scenario(p["scenario"], seed=seed)
             _, sim = build_world(scenario, path.parent)
             spec = next(s for s in scenario.robots if s.name == p["car"])
+            options = dict(spec.slam.options) | (
+                {"backend": p["backend"]} if "backend" in p else {}
+            )
             slam = make_grid_slam(
                 p["r"], spec.slam.T, sensor_offset=spec.lidar.mount,
-                max_range=spec.lidar.max_range, **spec.slam.options,
+                max_range=spec.lidar.max_range, **options,
             )  # fmt: skip
             start = np.array(spec.start, float)
             runs.append(drive(sim, spec.name, start, slam, scenario.duration))
@@ -590,17 +600,17 @@ the row, `ratio` new / previous (`WORSE` above 1.05; not compared when the seeds
 the row's wall time (s).
 
 Rows: `real-*` every scan (T = 1000), r = 20, default settings, `replay_log`;
-`real-fr079-carmen-wd2` is a diagnostic (`window_drifts` 2.0, its value before 58c2fcb), not a
-default. `truth-*`: the GMapping-corrected poses are the truth, the odometry made from them by
-`odometry_with_drift` (scale 3 %; heading 1 deg/m; walk 2 cm and 1 deg per sqrt(m); slip every
-20 m of 0.2 m / 5 deg; mixed: 2 %, 0.5 deg/m, 1 cm / 0.5 deg per sqrt(m), slip every 40 m), r = 20,
-every scan, seeds 0..3 (the signs of the scale and heading errors are drawn per seed: these two
-kinds differ between seeds only in sign); `truth-*-none` feeds the truth itself as odometry, the
-floor set by the SLAM's disagreement with GMapping's poses (which are an estimate, not a survey);
-CSAIL's stamps (406 scans on 2 stamps) synthesized at 424 s / 406. Std over seeds is the
-population std.
-`sim-*`: seeds 0..5, T = 2.5 for the plans (the scenario's own T for scenario cars); the
-warehouse and campus rows drive every car of the scenario and run one car's SLAM."""
+`real-fr079-carmen-wd2` and `sim-warehouse-qcar3-r10-wd2` are diagnostics (`window_drifts` 2.0, its
+value before 58c2fcb), not defaults. `truth-*`: the GMapping-corrected poses are the truth, the
+odometry made from them by `odometry_with_drift` (scale 3 %; heading 1 deg/m; walk 2 cm and 1 deg
+per sqrt(m); slip every 20 m of 0.2 m / 5 deg; mixed: 2 %, 0.5 deg/m, 1 cm / 0.5 deg per sqrt(m),
+slip every 40 m), r = 20, every scan, seeds 0..3 (the signs of the scale and heading errors are
+drawn per seed: these two kinds differ between seeds only in sign); `truth-*-none` feeds the truth
+itself as odometry, the floor set by the SLAM's disagreement with GMapping's poses (which are an
+estimate, not a survey); CSAIL's stamps (406 scans on 2 stamps) synthesized at 424 s / 406. Std over
+seeds is the population std. `sim-*`: seeds 0..5, T = 2.5 for the plans (the scenario's own T for
+scenario cars); the warehouse and campus rows drive every car of the scenario and run one car's
+SLAM."""
 
 
 def git_commit() -> str:
