@@ -25,6 +25,7 @@ from fleetslam.scenarios.schema import parse_scenario
 from fleetslam.slam.output import OutputError, claim_out_dir, release_out_dir
 from fleetslam.slam.replay import replay_log
 from tests.conftest import data_file
+from tests.processes import alive, children
 
 CLI = [sys.executable, "-m", "fleetslam.scenarios.cli"]
 ROOM = [[0, 0, 8, 0], [8, 0, 8, 6], [8, 6, 0, 6], [0, 6, 0, 0]]
@@ -281,23 +282,6 @@ def test_a_sigkill_right_after_the_claim_still_leaves_metrics_json(tmp_path, unt
 
 
 # --- item 11: a SIGKILLed sweep leaves no worker ----------------------------------------------
-def children(pid: int) -> list[int]:
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            found.append(int(stat.parent.name))
-    return found
-
-
-def alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")

@@ -23,6 +23,7 @@ import yaml
 import fleetslam
 from fleetslam.slam.errors import FleetslamError, PluginError
 from fleetslam.slam.watchdog import CallFailed, Interrupted, guarded_call, one_line
+from tests.processes import alive, children
 
 REPO = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "fleetslam.scenarios"]
@@ -195,37 +196,14 @@ def test_sigkill_of_a_run_leaves_no_worker_or_merger_alive(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
     try:
         wait_for(lambda: mark.exists() and len(mark.read_text().split()) >= 2, 90)
-        children = children_of(proc.pid)
-        assert len(children) >= 3, children  # two SLAM workers and the merger
+        kids = children(proc.pid)
+        assert len(kids) >= 3, kids  # two SLAM workers and the merger
         proc.kill()
         _, stderr = proc.communicate(timeout=30)
-        wait_for(lambda: not any(alive(pid) for pid in children), 10)
+        wait_for(lambda: not any(alive(pid) for pid in kids), 10)
     finally:
         proc.kill()
     assert "BrokenPipeError" not in stderr and "Traceback" not in stderr, stderr
-
-
-def children_of(parent: int) -> list[int]:
-    """The pids whose parent is ``parent`` (from /proc)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == parent:
-                found.append(int(entry.name))
-    return found
-
-
-def alive(pid: int) -> bool:
-    """Whether ``pid`` runs (a zombie, dead but not yet reaped, does not)."""
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 # --- 2. every value a plug-in returns is checked -------------------------------------------

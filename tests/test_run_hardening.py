@@ -23,6 +23,7 @@ from fleetslam.scenarios.schema import parse_scenario
 from fleetslam.scenarios.signals import Interrupted, StopRequest
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.output import OutputFolder, prepare_out_dir, strict_json
+from tests.processes import alive, children
 
 ROOM = [[0, 0, 8, 0], [8, 0, 8, 6], [8, 6, 0, 6], [0, 6, 0, 0]]
 
@@ -212,26 +213,6 @@ def test_sigkill_leaves_the_last_metrics_checkpoint(tmp_path):
     assert "q1" in metrics["robots"]
 
 
-def children(pid: int) -> list[int]:
-    """The processes whose parent is ``pid`` (from /proc)."""
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            found.append(int(stat.parent.name))
-    return found
-
-
-def running(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "how, code",
@@ -249,9 +230,9 @@ def test_no_slam_worker_outlives_its_run(tmp_path, how, code):
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == code, stderr
     deadline = time.monotonic() + 10.0  # after a SIGKILL a worker sees its parent gone
-    while any(running(pid) for pid in workers) and time.monotonic() < deadline:
+    while any(alive(pid) for pid in workers) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not any(running(pid) for pid in workers)
+    assert not any(alive(pid) for pid in workers)
     metrics = read_strict(out / "metrics.json")
     assert metrics["interrupted"] is True and set(metrics["robots"]) == {"q1", "q2"}
     if how != "SIGKILL":  # the folder was written from the workers' SLAM
