@@ -610,18 +610,27 @@ itself as odometry, the floor set by the SLAM's disagreement with GMapping's pos
 estimate, not a survey); CSAIL's stamps (406 scans on 2 stamps) synthesized at 424 s / 406. Std over
 seeds is the population std. `sim-*`: seeds 0..5, T = 2.5 for the plans (the scenario's own T for
 scenario cars); the warehouse and campus rows drive every car of the scenario and run one car's
-SLAM."""
+SLAM.
+
+Reading the `truth-*` rows: the "truth" is GMapping's estimate. With the truth itself as
+odometry (`truth-*-none`) the SLAM lands 0.09-0.13 m (0.08-0.10 m aligned) from it, and some drift
+rows land below that: differences of a few cm between these rows are the two solutions'
+disagreement, not accuracy. They show whether a kind of drift lifts the error well above that
+floor (heading bias and scale on ACES do)."""
 
 
 def git_commit() -> str:
-    """HEAD's short hash, with a note when the code under measurement has local changes."""
+    """HEAD's short hash, the last commit of the code under measurement (slam/, sim/,
+    scenarios/) and a note when that code has local changes."""
 
     def git(*a):
         return subprocess.run(["git", *a], cwd=REPO, capture_output=True, text=True).stdout
 
     head = git("rev-parse", "--short", "HEAD").strip()
+    code = git("log", "-1", "--format=%h", "--", "slam", "sim", "scenarios").strip()
     dirty = git("status", "--porcelain", "--", "slam", "sim", "scenarios").strip()
-    return head + (" (+ uncommitted changes in slam/sim/scenarios)" if dirty else "")
+    return (f"{head} (slam/sim/scenarios as of {code}"
+            + (", + uncommitted changes)" if dirty else ")"))  # fmt: skip
 
 
 def machine() -> str:
