@@ -14,6 +14,7 @@ from fleetslam.scenarios.cli import cli
 from fleetslam.scenarios.schema import builtin_scenarios, merge_settings, parse_scenario
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.replay import check_replay_options
+from tests.conftest import data_file
 from tests.test_log_split import flaser_log
 
 SEARCH = yaml.safe_load(builtin_scenarios()["office_search"].read_text())
@@ -147,7 +148,7 @@ def test_a_search_target_must_be_in_free_space(capsys, tmp_path, target, message
 def test_a_search_target_inside_a_thick_wall_of_a_map_world(capsys, tmp_path):
     depot = builtin_scenarios()["depot_real_map"]
     raw = yaml.safe_load(depot.read_text())
-    raw["world"]["map"] = str(depot.parent / raw["world"]["map"])
+    raw["world"]["map"] = str(data_file("maps/depot.yaml"))  # skips without the real data
     raw["search"] = {"target": [0.0, 0.0], "robots": [{"name": "s1", "start": [0, 0, 0]}]}
     raw["search"]["robots"][0]["start"] = raw["robots"][0]["start"]
     from fleetslam.scenarios.world import world_walls
