@@ -21,7 +21,9 @@ def die_with_parent(parent: int | None = None) -> bool:
     """Ask the kernel to SIGKILL this process when the process that forked it dies (any way,
     SIGKILL included). ``parent``: the pid expected as parent; if it is already gone (it died
     between fork and this call) this process exits at once. Returns False where the kernel
-    cannot do it (not Linux), True otherwise. Call it first thing in a child."""
+    cannot do it (not Linux), True otherwise. Call it first thing in a child. The kernel acts
+    when the *thread* that forked the child ends, so fork such children from a thread that
+    lives as long as they should (the main thread: the runner, a sweep's submit calls)."""
     if not sys.platform.startswith("linux"):
         return False
     try:
