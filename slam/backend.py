@@ -148,7 +148,18 @@ class VerificationSettings:
     re-optimising; a closure that would move the graph by more than ``confirm_xy`` /
     ``confirm_theta`` is held until another closure (found within ``pending_travel`` m of
     travel) predicts the same pose within ``confirm_tolerance_xy`` (+ the detector's
-    ``drift_rate`` times the span) / ``confirm_tolerance_theta``."""
+    ``drift_rate`` times the span) / ``confirm_tolerance_theta``.
+
+    ``confirm_drifts`` (k) lets the hold follow the candidate's drift d (the detector's
+    expected error between the two nodes) and the match's distinctiveness (distinct: the
+    matcher's runner-up search found no rival pose, ``LoopDetector.rival_threshold``):
+    a distinct match is held only beyond ``confirm_xy`` + k d (a correction the drift
+    explains, from a match with nothing like it in its window, is what a closure is for); an
+    ambiguous one is held beyond ``confirm_xy`` as before, and dropped if its correction also
+    exceeds k d (the drift says the truth lies near the estimate, the rival says the place
+    repeats: the far pose is an alias, and two such matches of one place alias alike and
+    would confirm each other). Positions only; the angular hold stays ``confirm_theta``.
+    0: the fixed ``confirm_xy``, nothing dropped."""
 
     loop_sigma_xy: float = 0.01
     loop_sigma_theta: float = 0.002
@@ -162,6 +173,14 @@ class VerificationSettings:
     confirm_tolerance_xy: float = 0.3
     confirm_tolerance_theta: float = 0.1
     pending_travel: float = 15.0
+    # off (0) by default: the full accuracy table with 1.0 (issue 23, 2026-12-25) had
+    # real-fr079-carmen 0.0606 -> 0.0410 m (the last closure, 3607 -> 2836, a distinct match
+    # 0.55 m off at a 2.2 m drift, was held and the log ended: its last 21 s 0.4 m off),
+    # real-intel-bag 0.0238 -> 0.0226 m, sim-warehouse-qcar3-r10-wd2 2.43 -> 0.59 m (5 of 6
+    # seeds), the sim rows unchanged, but truth-aces-none 0.093 -> 0.153 m (another path: an
+    # ambiguous closure 0.16 m off, below confirm_xy, enters as it would by default), aces
+    # walk / slip and fr079 scale / heading 13-27 % worse, aces heading 20 % better
+    confirm_drifts: float = 0.0
 
 
 # Submap cells of a back end not told the robot's r. Following r (rather than 0.05 m whatever
@@ -180,7 +199,8 @@ class BackendStats:
     """Counters for reports: wide-window matches tried, matches that passed the matcher,
     closures then rejected by the residual test, closures accepted without re-optimising
     (they already agreed with the estimate), large corrections put on hold and later confirmed
-    by a second closure, optimisations run, and the seconds spent matching and optimising."""
+    by a second closure, ambiguous ones beyond the drift dropped (``confirm_drifts``),
+    optimisations run, and the seconds spent matching and optimising."""
 
     attempts: int = 0
     matched: int = 0
@@ -188,6 +208,7 @@ class BackendStats:
     agreed: int = 0
     pending: int = 0
     confirmed: int = 0
+    dropped: int = 0
     optimisations: int = 0
     match_seconds: float = 0.0
     optimise_seconds: float = 0.0
@@ -262,6 +283,14 @@ class LoopDetector:
         self.cache = self._new_cache()
         self.last_attempt_travel = 0.0
         self.last_closure_node = 0
+
+    @property
+    def rival_threshold(self) -> float:
+        """The ambiguity below which the matcher found no rival pose: its runner-up search
+        looks for alternatives scoring at least runner_up_fraction * max_ambiguity of the best
+        (``WideWindowMatcher.match``); below that a match reports ambiguity 0."""
+        m = self.matcher
+        return m.runner_up_fraction * m.max_ambiguity if m.max_ambiguity < 1.0 else 1.0
 
     def _new_cache(self) -> SubmapCache:
         s = self.settings
@@ -407,15 +436,23 @@ class ClosureVerifier:
         cov = floor_covariance(rot @ cov @ rot.T, floor, 1e-12)
         return sane_information(np.linalg.inv(cov), self.loop_information)
 
-    def offer(self, closure: LoopClosure, travel_now: float) -> None:
+    def offer(
+        self, closure: LoopClosure, travel_now: float, drift: float = 0.0, distinct: bool = False
+    ) -> None:
         """A passed match's closure: verified at once, or, if it would move the graph by more
-        than confirm_xy / confirm_theta, held until a second, independent closure implies the
-        same correction (then both are verified together)."""
+        than confirm_xy (+ confirm_drifts times the candidate's ``drift``, m, when the match
+        was ``distinct``: no rival pose) / confirm_theta, held until a second, independent
+        closure implies the same correction (then both are verified together)."""
         s, travel = self.settings, self.graph.travel
-        if residual_ok(closure, self.graph.estimate, s.confirm_xy, s.confirm_theta):
+        hold_xy = s.confirm_xy + (s.confirm_drifts * drift if distinct else 0.0)
+        if residual_ok(closure, self.graph.estimate, hold_xy, s.confirm_theta):
             self.verify([closure])
             return
         self._pending = [p for p in self._pending if travel_now - travel[p.i] <= s.pending_travel]
+        if s.confirm_drifts > 0 and not distinct:
+            if not residual_ok(closure, self.graph.estimate, s.confirm_drifts * drift, np.inf):
+                self.stats.dropped += 1  # ambiguous and beyond the drift: an alias
+                return
         partner = self._confirming(closure)
         if partner is None:
             self._pending.append(closure)
@@ -628,7 +665,8 @@ class SlamBackend:
             if not m.passed:
                 continue
             self.stats.matched += 1
-            self.verifier.offer(self.verifier.closure(i, j, m), travel_now)
+            distinct = m.ambiguity < self.detector.rival_threshold
+            self.verifier.offer(self.verifier.closure(i, j, m), travel_now, drift, distinct)
 
     def _closed(self, closure: LoopClosure) -> None:
         self.detector.last_closure_node = max(self.detector.last_closure_node, closure.i)

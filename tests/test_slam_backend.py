@@ -250,3 +250,38 @@ def test_submap_cache_survives_rigid_moves_and_rerenders_bent_windows():
     bent[8, 2] += 0.01  # 10 mrad at several metres of reach moves points by > half a cell
     assert cache.get(5, nodes, bent, scans) is not first
     assert (cache.renders, cache.stale) == (2, 1)
+
+
+def test_confirm_drifts_trusts_distinct_matches_within_the_drift_and_drops_far_aliases():
+    """``confirm_drifts``: a large correction from a distinct match (no rival pose) that the
+    candidate's drift explains is verified at once; an ambiguous one beyond the drift (the
+    warehouse alias one aisle over) is dropped, not held to be confirmed by its twin; an
+    ambiguous one within the drift still waits for a second closure."""
+    truth = _circle()
+    est = _drifting(truth, np.random.default_rng(0), bias=(0.03, 0.0, 0.002))
+    closure = _closure(truth, 59, 0)
+    now = se2.relative(est[0], est[59])
+    correction = se2.relative(closure.relative_pose, now)
+    assert abs(correction[2]) < 0.15  # within confirm_theta: the position decides
+    correction = float(np.hypot(*correction[:2]))
+    assert correction > 0.5  # beyond confirm_xy: held by the fixed rule
+
+    def offered(drift, distinct, **options):
+        b = SlamBackend(attempt_travel=1e9, **options)
+        for k, p in enumerate(est):
+            b.add_node(float(k), p, np.zeros((0, 2)), ODOM_INFO)
+        b.verifier.offer(closure, b.graph.travel[-1], drift, distinct)
+        return b
+
+    fixed = offered(2 * correction, True)  # default confirm_drifts 0: held whatever the drift
+    assert fixed.stats.pending == 1 and not fixed.loop_closures
+    trusted = offered(2 * correction, True, confirm_drifts=1.0)
+    assert trusted.stats.pending == 0 and len(trusted.loop_closures) == 1
+    assert np.hypot(*(trusted.poses()[-1, :2] - truth[-1, :2])) < 0.05
+    alias = offered(0.5 * correction, False, confirm_drifts=1.0)
+    assert alias.stats.dropped == 1 and alias.stats.pending == 0 and not alias.loop_closures
+    held = offered(2 * correction, False, confirm_drifts=1.0)
+    assert held.stats.pending == 1 and held.stats.dropped == 0 and not held.loop_closures
+    # distinct, but beyond confirm_xy + the drift
+    beyond = offered(0.1 * correction, True, confirm_drifts=1.0)
+    assert beyond.stats.pending == 1 and not beyond.loop_closures
