@@ -1,8 +1,13 @@
-"""Processes seen through /proc (Linux), for the tests that check no child outlives a run."""
+"""Processes seen through /proc (Linux), for the tests that check no child outlives a run, and
+waiting on a command run in a subprocess."""
 
 from __future__ import annotations
 
+import subprocess
+import time
 from pathlib import Path
+
+import pytest
 
 
 def _stat_fields(pid: int | str) -> list[str]:
@@ -29,3 +34,15 @@ def alive(pid: int) -> bool:
         return _stat_fields(pid)[0] != "Z"
     except OSError:
         return False
+
+
+def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    """Wait until ``path`` exists (polling every 5 ms: a test may signal right after it
+    appears); fail the test, with the process's output, if ``proc`` ends or ``timeout`` s
+    pass first."""
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"{path} never appeared: {proc.communicate()}")
+        time.sleep(0.005)

@@ -25,7 +25,7 @@ from fleetslam.scenarios.schema import parse_scenario
 from fleetslam.slam.output import OutputError, claim_out_dir, release_out_dir
 from fleetslam.slam.replay import replay_log
 from tests.conftest import data_file
-from tests.processes import alive, children
+from tests.processes import alive, children, wait_for
 
 CLI = [sys.executable, "-m", "fleetslam.scenarios.cli"]
 ROOM = [[0, 0, 8, 0], [8, 0, 8, 6], [8, 6, 0, 6], [0, 6, 0, 0]]
@@ -50,15 +50,6 @@ def read_strict(path: Path) -> dict:
 def start(argv: list[str]) -> subprocess.Popen:
     return subprocess.Popen([*CLI, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)  # fmt: skip
-
-
-def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not path.exists():
-        if proc.poll() is not None or time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail(f"{path} never appeared: {proc.communicate()}")
-        time.sleep(0.005)
 
 
 def finish(proc: subprocess.Popen, timeout: float = 120.0) -> tuple[str, str]:

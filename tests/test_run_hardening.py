@@ -23,7 +23,7 @@ from fleetslam.scenarios.schema import parse_scenario
 from fleetslam.scenarios.signals import Interrupted, StopRequest
 from fleetslam.slam.errors import FleetslamError
 from fleetslam.slam.output import OutputFolder, prepare_out_dir, strict_json
-from tests.processes import alive, children
+from tests.processes import alive, children, wait_for
 
 ROOM = [[0, 0, 8, 0], [8, 0, 8, 6], [8, 6, 0, 6], [0, 6, 0, 0]]
 
@@ -156,15 +156,6 @@ def start_run(tmp_path: Path, duration: float, *options: str,
         start_new_session=True,  # as a background job: the signal goes to the run alone
     )
     return proc, out
-
-
-def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not path.exists():
-        if proc.poll() is not None or time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail(f"{path} never appeared: {proc.communicate()}")
-        time.sleep(0.2)
 
 
 def read_strict(path: Path) -> dict:
