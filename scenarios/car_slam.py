@@ -80,10 +80,6 @@ def _named(method: str, car: str) -> str:
     return f"SLAM method {method!r}" + (f" of car {car!r}" if car else "")
 
 
-def _number(value) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
-
-
 class CarSlam:
     """``impl`` (a SLAM method) of car ``car`` under its scenario name; every call into it
     that raises, or returns what the protocol does not allow, becomes a PluginError naming it.

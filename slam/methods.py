@@ -29,13 +29,11 @@ from fleetslam.slam.registry import (
     positional_names,
 )
 
-PROTOCOL = ("add_scan", "map", "trajectory")
-# the methods' positional arguments besides self, as the testbed calls them
-PROTOCOL_ARGUMENTS = {"add_scan": 3, "map": 0, "trajectory": 0}
-PROTOCOL_CALLS = {
-    "add_scan": "add_scan(stamp, scan, odometry)",
-    "map": "map()",
-    "trajectory": "trajectory()",
+# the protocol's methods: how the testbed calls each, and its positional arguments besides self
+PROTOCOL = {
+    "add_scan": ("add_scan(stamp, scan, odometry)", 3),
+    "map": ("map()", 0),
+    "trajectory": ("trajectory()", 0),
 }
 
 
@@ -130,12 +128,11 @@ def adopt(name: str, cls) -> SlamMethod:
         )
     what = f"SLAM method {name!r}"
     check_signature(cls, what, f"{cls.__name__}(r, T, **options)", 2)
-    for method, count in PROTOCOL_ARGUMENTS.items():
+    for method, (call, count) in PROTOCOL.items():
         static = inspect.getattr_static(cls, method, None)
         # a plain function is called with self first; a static or class method without
         bound = isinstance(static, staticmethod | classmethod) or not inspect.isfunction(static)
         given = count + (0 if bound else 1)
-        call = PROTOCOL_CALLS[method]
         check_signature(getattr(cls, method), f"{what}: its {method}", call, given, exact=True)
     skip = positional_names(cls, 2) or ["r", "T"]
     return SlamMethod(cls, plugin_options(cls.__init__, skip, what))
